@@ -1,0 +1,519 @@
+//! The one TOML config of a session, shared by every process.
+//!
+//! Parsing rejects unknown fields (a typo must not silently fall back to a default), then
+//! [`Config::validate`] checks ranges and names the offending field. Every field has a default, so
+//! a file only needs what it changes; `config/default.toml` lists them all with units.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// Session tick (ns of session time): the paper's 100 Hz. With `device.time_scale` > 1 a tick
+/// takes less wall time, but every model and the protocol still see 10 ms per tick.
+pub const TICK_NS: u64 = 10_000_000;
+/// Session tick (s).
+pub const TICK_S: f64 = TICK_NS as f64 * 1e-9;
+/// No config can allow more pulse width than this (us): the usual stimulator range.
+pub const HARD_PW_LIMIT_US: f64 = 500.0;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("config {path} is not valid TOML for this version: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("config field `{field}`: {message}")]
+    Invalid { field: String, message: String },
+}
+
+fn invalid(field: impl Into<String>, message: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid { field: field.into(), message: message.into() }
+}
+
+/// A whole session's configuration.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub session: Session,
+    pub rt: Rt,
+    pub safety: Safety,
+    pub device: Device,
+    pub subject: Subject,
+    pub protocol: Protocol,
+    pub estimator: Estimator,
+    pub controller: Controller,
+    pub recorder: Recorder,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Session {
+    /// Prefix of every iceoryx2 service name and shared-memory file; `[A-Za-z0-9_-]`, 1-32 chars.
+    pub namespace: String,
+    /// Seed of every random generator of the session (virtual subject noise, filters).
+    pub seed: u64,
+    /// Subject identifier written into recordings (no personal data).
+    pub subject_id: String,
+}
+
+impl Default for Session {
+    fn default() -> Self {
+        Self { namespace: "fes".into(), seed: 1, subject_id: "virtual-01".into() }
+    }
+}
+
+/// Real-time scheduling of one process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcessRt {
+    /// SCHED_FIFO priority 1-99; 0 keeps normal scheduling.
+    pub priority: u8,
+    /// CPU to pin the process to; absent = no pinning.
+    pub cpu: Option<usize>,
+}
+
+impl Default for ProcessRt {
+    fn default() -> Self {
+        Self { priority: 0, cpu: None }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Rt {
+    /// Try real-time setup at all; each step is reported and the process runs on without it.
+    pub enabled: bool,
+    /// Lock all memory (mlockall) so page faults cannot stall the loop.
+    pub mlockall: bool,
+    pub acquisition: ProcessRt,
+    pub estimator: ProcessRt,
+    pub controller: ProcessRt,
+    pub recorder: ProcessRt,
+}
+
+impl Default for Rt {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            mlockall: true,
+            acquisition: ProcessRt { priority: 80, cpu: None },
+            estimator: ProcessRt { priority: 70, cpu: None },
+            controller: ProcessRt { priority: 70, cpu: None },
+            recorder: ProcessRt { priority: 0, cpu: None },
+        }
+    }
+}
+
+/// The interlock in acquisition (DESIGN.md, safety rules 1-5).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Safety {
+    /// Highest pulse width ever applied (us); at most 500 us. Commands above it are rejected.
+    pub pw_max_us: f64,
+    /// Largest pulse-width increase per tick (us); decreases are never limited.
+    pub slew_up_us_per_tick: f64,
+    /// Stimulation stops when no valid command arrived for this long (ms of wall time).
+    pub watchdog_ms: f64,
+    /// Longest continuous stimulation before a forced rest (s of session time).
+    pub max_continuous_stim_s: f64,
+    /// Length of the forced rest (s of session time).
+    pub forced_rest_s: f64,
+    /// Consecutive valid commands needed before stimulation resumes after a trip.
+    pub resume_after_valid: u32,
+    /// Plausible elbow angle range (rad); outside it stimulation stops.
+    pub elbow_min_rad: f64,
+    pub elbow_max_rad: f64,
+    /// Largest plausible SEA deflection magnitude (rad).
+    pub max_deflection_rad: f64,
+    /// Largest motor torque magnitude a command may ask for (N.m).
+    pub motor_max_nm: f64,
+}
+
+impl Default for Safety {
+    fn default() -> Self {
+        Self {
+            pw_max_us: 350.0,
+            slew_up_us_per_tick: 20.0,
+            watchdog_ms: 30.0,
+            max_continuous_stim_s: 8.0,
+            forced_rest_s: 10.0,
+            resume_after_valid: 10,
+            elbow_min_rad: -0.3,
+            elbow_max_rad: 2.6,
+            max_deflection_rad: 0.8,
+            motor_max_nm: 10.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Device {
+    /// Device backend: `virtual` (the simulated subject of `[subject]`).
+    pub source: String,
+    /// Session seconds per wall second. 1 = real time; >1 only with the virtual subject
+    /// (10 runs ten minutes of session in one minute).
+    pub time_scale: f64,
+}
+
+impl Default for Device {
+    fn default() -> Self {
+        Self { source: "virtual".into(), time_scale: 1.0 }
+    }
+}
+
+impl Device {
+    /// Wall-clock length of one tick (ns).
+    pub fn wall_tick_ns(&self) -> u64 {
+        (TICK_NS as f64 / self.time_scale).round() as u64
+    }
+}
+
+/// The virtual subject: Ding et al. 2007 force model with Ding 2003 fatigue, on an elbow held by
+/// a stationary motor through a series elastic actuator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Subject {
+    /// Multiplies every published fatigue rate: 1 = published, 5 = moderate, 15 = strong.
+    pub fatigue_factor: f64,
+    /// Effective moment arm turning biceps force into elbow torque (m).
+    pub moment_arm_m: f64,
+    /// Forearm, hand and exoskeleton link inertia about the elbow (kg.m^2).
+    pub inertia_kgm2: f64,
+    /// Viscous damping of the elbow (N.m.s/rad).
+    pub damping_nms_per_rad: f64,
+    /// Gravity torque with the forearm horizontal: m g l (N.m).
+    pub gravity_nm: f64,
+    /// SEA spring stiffness (N.m/rad).
+    pub sea_stiffness_nm_per_rad: f64,
+    /// Angle at which the stationary motor holds the SEA (rad).
+    pub motor_angle_rad: f64,
+    /// Encoder resolution (bits per revolution) of the elbow and SEA encoders.
+    pub encoder_bits: u32,
+    /// Standard deviation of the analog angle noise before quantisation (rad).
+    pub angle_noise_rad: f64,
+}
+
+impl Default for Subject {
+    fn default() -> Self {
+        Self {
+            fatigue_factor: 5.0,
+            moment_arm_m: 0.012,
+            inertia_kgm2: 0.06,
+            damping_nms_per_rad: 1.0,
+            gravity_nm: 2.2,
+            sea_stiffness_nm_per_rad: 20.0,
+            motor_angle_rad: 0.35,
+            encoder_bits: 12,
+            angle_noise_rad: 0.0005,
+        }
+    }
+}
+
+/// The paper's stimulation protocol (Fig. 2).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Protocol {
+    /// Peak pulse width of each stimulation in a cycle, in order (us).
+    pub peaks_us: Vec<f64>,
+    /// Steps of the ramp up to the peak (the paper: 20).
+    pub up_steps: u32,
+    /// Steps of the ramp down to 0 (the paper: 5).
+    pub down_steps: u32,
+    /// Length of one ramp step (ms; the paper: 150).
+    pub step_ms: f64,
+    /// Rest after each stimulation (s; the paper: 10).
+    pub rest_s: f64,
+    /// Rest after the last stimulation of a cycle, instead of `rest_s` (s; the paper: 20).
+    pub cycle_rest_s: f64,
+    /// Rest before the first stimulation (s).
+    pub lead_in_s: f64,
+    /// Cycles to run; 0 repeats until the session ends.
+    pub cycles: u32,
+}
+
+impl Default for Protocol {
+    fn default() -> Self {
+        Self {
+            peaks_us: vec![160.0, 200.0, 250.0, 300.0],
+            up_steps: 20,
+            down_steps: 5,
+            step_ms: 150.0,
+            rest_s: 10.0,
+            cycle_rest_s: 20.0,
+            lead_in_s: 2.0,
+            cycles: 0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Estimator {
+    /// Estimator kind: `static` (the calibrated model of eq. 1, unchanged).
+    pub kind: String,
+    /// Fewest stimulating samples the calibration fit accepts.
+    pub calibration_min_points: u32,
+}
+
+impl Default for Estimator {
+    fn default() -> Self {
+        Self { kind: "static".into(), calibration_min_points: 50 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Controller {
+    /// `protocol` (the paper's stimulation protocol) or `idle` (no stimulation).
+    pub mode: String,
+    /// How long the controller waits for Estimate k after Sample k before it commands without
+    /// it, with FES at 0 (fraction of the wall tick).
+    pub estimate_wait_fraction: f64,
+}
+
+impl Default for Controller {
+    fn default() -> Self {
+        Self { mode: "protocol".into(), estimate_wait_fraction: 0.6 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Recorder {
+    /// How often the open chunk is closed and written (ms): the most a crash can lose.
+    pub flush_interval_ms: u64,
+    /// How often the recorder drains its subscribers (ms).
+    pub poll_interval_ms: u64,
+    /// Chunk compression: `zstd`, `lz4` or `none`.
+    pub compression: String,
+}
+
+impl Default for Recorder {
+    fn default() -> Self {
+        Self { flush_interval_ms: 500, poll_interval_ms: 20, compression: "zstd".into() }
+    }
+}
+
+impl Config {
+    /// Reads, parses and validates a config file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        Self::parse(&text).map_err(|e| match e {
+            ConfigError::Parse { message, .. } => ConfigError::Parse { path: path.into(), message },
+            other => other,
+        })
+    }
+
+    /// Parses and validates config text.
+    pub fn parse(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Config =
+            toml::from_str(text).map_err(|e| ConfigError::Parse { path: PathBuf::new(), message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// The config as TOML, as written into recordings.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises")
+    }
+
+    /// Checks every range the processes rely on; the error names the field.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let ns = &self.session.namespace;
+        if ns.is_empty() || ns.len() > 32 || !ns.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            return Err(invalid("session.namespace", format!("'{ns}' must be 1-32 characters of [A-Za-z0-9_-]")));
+        }
+
+        let s = &self.safety;
+        positive_at_most("safety.pw_max_us", s.pw_max_us, HARD_PW_LIMIT_US)?;
+        positive_at_most("safety.slew_up_us_per_tick", s.slew_up_us_per_tick, HARD_PW_LIMIT_US)?;
+        positive_at_most("safety.watchdog_ms", s.watchdog_ms, 1000.0)?;
+        positive_at_most("safety.max_continuous_stim_s", s.max_continuous_stim_s, 600.0)?;
+        positive_at_most("safety.forced_rest_s", s.forced_rest_s, 600.0)?;
+        positive_at_most("safety.max_deflection_rad", s.max_deflection_rad, std::f64::consts::PI)?;
+        positive_at_most("safety.motor_max_nm", s.motor_max_nm, 50.0)?;
+        if s.resume_after_valid == 0 {
+            return Err(invalid("safety.resume_after_valid", "must be at least 1"));
+        }
+        if !(s.elbow_min_rad.is_finite() && s.elbow_max_rad.is_finite() && s.elbow_min_rad < s.elbow_max_rad) {
+            return Err(invalid("safety.elbow_max_rad", "must be finite and above safety.elbow_min_rad"));
+        }
+
+        let d = &self.device;
+        if d.source != "virtual" {
+            return Err(invalid("device.source", format!("unknown source '{}' (known: virtual)", d.source)));
+        }
+        positive_at_most("device.time_scale", d.time_scale, 100.0)?;
+        if d.wall_tick_ns() as f64 <= s.watchdog_ms * 1e6 / 100.0 {
+            return Err(invalid("device.time_scale", "makes a tick shorter than 1% of the watchdog"));
+        }
+
+        let sub = &self.subject;
+        positive_at_most("subject.fatigue_factor", sub.fatigue_factor, 100.0)?;
+        positive_at_most("subject.moment_arm_m", sub.moment_arm_m, 0.1)?;
+        positive_at_most("subject.inertia_kgm2", sub.inertia_kgm2, 10.0)?;
+        positive_at_most("subject.damping_nms_per_rad", sub.damping_nms_per_rad, 100.0)?;
+        positive_at_most("subject.gravity_nm", sub.gravity_nm, 50.0)?;
+        positive_at_most("subject.sea_stiffness_nm_per_rad", sub.sea_stiffness_nm_per_rad, 10_000.0)?;
+        if !(s.elbow_min_rad..=s.elbow_max_rad).contains(&sub.motor_angle_rad) {
+            return Err(invalid("subject.motor_angle_rad", "must lie inside the safety elbow range"));
+        }
+        if !(8..=24).contains(&sub.encoder_bits) {
+            return Err(invalid("subject.encoder_bits", "must be 8-24"));
+        }
+        if !(sub.angle_noise_rad.is_finite() && sub.angle_noise_rad >= 0.0) {
+            return Err(invalid("subject.angle_noise_rad", "must be finite and >= 0"));
+        }
+
+        let p = &self.protocol;
+        if p.peaks_us.is_empty() {
+            return Err(invalid("protocol.peaks_us", "needs at least one stimulation"));
+        }
+        for (i, &peak) in p.peaks_us.iter().enumerate() {
+            if !(peak.is_finite() && peak > 0.0 && peak <= s.pw_max_us) {
+                return Err(invalid(
+                    format!("protocol.peaks_us[{i}]"),
+                    format!("{peak} us must be > 0 and at most safety.pw_max_us ({} us)", s.pw_max_us),
+                ));
+            }
+            if peak / p.up_steps.max(1) as f64 > s.slew_up_us_per_tick {
+                return Err(invalid(
+                    format!("protocol.peaks_us[{i}]"),
+                    "its ramp step is larger than safety.slew_up_us_per_tick: the interlock would distort it",
+                ));
+            }
+        }
+        if p.up_steps == 0 {
+            return Err(invalid("protocol.up_steps", "must be at least 1"));
+        }
+        if p.down_steps == 0 {
+            return Err(invalid("protocol.down_steps", "must be at least 1"));
+        }
+        positive_at_most("protocol.step_ms", p.step_ms, 10_000.0)?;
+        non_negative_at_most("protocol.rest_s", p.rest_s, 3600.0)?;
+        non_negative_at_most("protocol.cycle_rest_s", p.cycle_rest_s, 3600.0)?;
+        non_negative_at_most("protocol.lead_in_s", p.lead_in_s, 3600.0)?;
+        let stim_s = (p.up_steps + p.down_steps - 1) as f64 * p.step_ms * 1e-3;
+        if stim_s > s.max_continuous_stim_s {
+            return Err(invalid(
+                "protocol.step_ms",
+                format!("one stimulation lasts {stim_s} s, longer than safety.max_continuous_stim_s"),
+            ));
+        }
+
+        if self.estimator.kind != "static" {
+            return Err(invalid("estimator.kind", format!("unknown kind '{}' (known: static)", self.estimator.kind)));
+        }
+        if self.estimator.calibration_min_points < 5 {
+            return Err(invalid("estimator.calibration_min_points", "must be at least 5 (four parameters)"));
+        }
+
+        let c = &self.controller;
+        if !matches!(c.mode.as_str(), "protocol" | "idle") {
+            return Err(invalid("controller.mode", format!("unknown mode '{}' (known: protocol, idle)", c.mode)));
+        }
+        if !(c.estimate_wait_fraction > 0.0 && c.estimate_wait_fraction < 1.0) {
+            return Err(invalid("controller.estimate_wait_fraction", "must be between 0 and 1"));
+        }
+
+        let r = &self.recorder;
+        if !(1..=1000).contains(&r.flush_interval_ms) {
+            return Err(invalid("recorder.flush_interval_ms", "must be 1-1000 (loss on a crash is bounded by it)"));
+        }
+        if !(1..=200).contains(&r.poll_interval_ms) {
+            return Err(invalid("recorder.poll_interval_ms", "must be 1-200"));
+        }
+        if !matches!(r.compression.as_str(), "zstd" | "lz4" | "none") {
+            return Err(invalid("recorder.compression", format!("unknown '{}' (known: zstd, lz4, none)", r.compression)));
+        }
+
+        for (name, prt) in [
+            ("rt.acquisition", &self.rt.acquisition),
+            ("rt.estimator", &self.rt.estimator),
+            ("rt.controller", &self.rt.controller),
+            ("rt.recorder", &self.rt.recorder),
+        ] {
+            if prt.priority > 99 {
+                return Err(invalid(format!("{name}.priority"), "must be 0-99"));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn positive_at_most(field: &str, v: f64, max: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && v > 0.0 && v <= max {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("{v} must be > 0 and at most {max}")))
+    }
+}
+
+fn non_negative_at_most(field: &str, v: f64, max: f64) -> Result<(), ConfigError> {
+    if v.is_finite() && (0.0..=max).contains(&v) {
+        Ok(())
+    } else {
+        Err(invalid(field, format!("{v} must be between 0 and {max}")))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fixture(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+    }
+
+    #[test]
+    fn the_shipped_default_config_is_valid_and_equals_the_defaults() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/default.toml");
+        let cfg = Config::load(&path).unwrap();
+        assert_eq!(cfg, Config::default(), "config/default.toml drifted from Config::default()");
+    }
+
+    #[test]
+    fn the_shipped_configs_are_valid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                Config::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            }
+        }
+    }
+
+    #[test]
+    fn valid_fixture_overrides_only_what_it_names() {
+        let cfg = Config::load(&fixture("valid_fast.toml")).unwrap();
+        assert_eq!(cfg.device.time_scale, 10.0);
+        assert_eq!(cfg.session.namespace, "fixture_ns");
+        assert_eq!(cfg.safety, Safety::default());
+    }
+
+    /// Each invalid fixture's error must name the field that is wrong.
+    #[test]
+    fn invalid_fixtures_name_the_bad_field() {
+        let cases = [
+            ("pw_above_hard_limit.toml", "safety.pw_max_us"),
+            ("peak_above_pw_max.toml", "protocol.peaks_us[2]"),
+            ("unknown_field.toml", "watchdog_msec"),
+            ("bad_namespace.toml", "session.namespace"),
+            ("time_scale_zero.toml", "device.time_scale"),
+            ("wrong_type.toml", "pw_max_us"),
+            ("unknown_source.toml", "device.source"),
+        ];
+        for (file, field) in cases {
+            let err = Config::load(&fixture(file)).expect_err(file).to_string();
+            assert!(err.contains(field), "{file}: error '{err}' does not name {field}");
+        }
+    }
+
+    #[test]
+    fn a_missing_file_is_a_read_error_naming_the_path() {
+        let err = Config::load(Path::new("/nonexistent/fes.toml")).unwrap_err();
+        assert!(matches!(err, ConfigError::Read { .. }));
+        assert!(err.to_string().contains("/nonexistent/fes.toml"));
+    }
+}

@@ -1,0 +1,194 @@
+//! iceoryx2 wiring shared by every process: one node per process, one publish-subscribe service
+//! per topic with an event service of the same name for wake-ups.
+//!
+//! Every service of a topic is opened with the same settings from here, so that whichever process
+//! comes first creates it and the others can open it. Each namespace gets its own iceoryx2 file
+//! prefix (`fes_<ns>_`), so sessions and tests never see each other's services or shared memory.
+
+use std::time::Duration;
+
+use iceoryx2::config::Config as IoxConfig;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use crate::clock::monotonic_ns;
+use crate::messages::Message;
+
+/// An iceoryx2 call that failed, with what we were doing.
+#[derive(Debug, thiserror::Error)]
+#[error("iceoryx2: {context}: {source}")]
+pub struct IpcError {
+    pub context: String,
+    #[source]
+    pub source: Box<dyn std::error::Error + Send + Sync>,
+}
+
+fn err<E: std::error::Error + Send + Sync + 'static>(context: impl Into<String>) -> impl FnOnce(E) -> IpcError {
+    let context = context.into();
+    move |e| IpcError { context, source: Box::new(e) }
+}
+
+/// Room in each subscriber's queue (messages). At 100 Hz this is 640 ms: the recorder, which
+/// drains on a timer, can be late by that much before it loses anything, and nobody ever waits
+/// for it (safe overflow drops the oldest instead of blocking the publisher).
+pub const SUBSCRIBER_BUFFER: usize = 64;
+/// Publishers per topic: every process publishes status; a restarted process needs a free slot
+/// while its dead predecessor is cleaned up.
+pub const MAX_PUBLISHERS: usize = 8;
+/// Subscribers per topic: the processes, the launcher and test probes.
+pub const MAX_SUBSCRIBERS: usize = 8;
+
+/// The iceoryx2 file prefix of a namespace.
+pub fn file_prefix(namespace: &str) -> String {
+    format!("fes_{namespace}_")
+}
+
+/// iceoryx2 settings of a namespace: its own file prefix, everything else default.
+pub fn iceoryx_config(namespace: &str) -> Result<IoxConfig, IpcError> {
+    let mut cfg = IoxConfig::default();
+    cfg.global.prefix = FileName::new(file_prefix(namespace).as_bytes()).map_err(err("file prefix"))?;
+    Ok(cfg)
+}
+
+/// The service name of a topic in a namespace: `<ns>/<topic>`.
+pub fn service_name(namespace: &str, topic: &str) -> String {
+    format!("{namespace}/{topic}")
+}
+
+/// One process's connection to the pipeline.
+#[derive(Debug)]
+pub struct Ipc {
+    node: Node<ipc::Service>,
+    namespace: String,
+}
+
+impl Ipc {
+    /// Creates the node of `process` in `namespace`. iceoryx2's signal handling is off: the
+    /// process owns SIGINT/SIGTERM through [`crate::shutdown::Shutdown`].
+    pub fn open(process: &str, namespace: &str) -> Result<Self, IpcError> {
+        let cfg = iceoryx_config(namespace)?;
+        let name = NodeName::new(process).map_err(err("node name"))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(err(format!("create node {process}")))?;
+        Ok(Self { node, namespace: namespace.to_owned() })
+    }
+
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    fn service_name<M: Message>(&self) -> Result<ServiceName, IpcError> {
+        ServiceName::new(&service_name(&self.namespace, M::TOPIC)).map_err(err("service name"))
+    }
+
+    fn pubsub<M: Message>(&self) -> Result<PortFactoryPubSub<M>, IpcError> {
+        let name = self.service_name::<M>()?;
+        self.node
+            .service_builder(&name)
+            .publish_subscribe::<M>()
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .history_size(M::HISTORY)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(err(format!("open service {name}")))
+    }
+
+    fn event<M: Message>(&self) -> Result<PortFactoryEvent, IpcError> {
+        let name = self.service_name::<M>()?;
+        self.node.service_builder(&name).event().open_or_create().map_err(err(format!("open event {name}")))
+    }
+
+    /// A publisher of `M` that wakes the topic's listeners on every send.
+    pub fn publisher<M: Message>(&self) -> Result<Pub<M>, IpcError> {
+        let port = self.pubsub::<M>()?.publisher_builder().create().map_err(err("create publisher"))?;
+        let notifier = self.event::<M>()?.notifier_builder().create().map_err(err("create notifier"))?;
+        Ok(Pub { port, notifier })
+    }
+
+    /// A subscriber of `M` with a listener to sleep on until the next message.
+    pub fn subscriber<M: Message>(&self) -> Result<Sub<M>, IpcError> {
+        let port = self.pubsub::<M>()?.subscriber_builder().create().map_err(err("create subscriber"))?;
+        let listener = self.event::<M>()?.listener_builder().create().map_err(err("create listener"))?;
+        Ok(Sub { port, listener: Some(listener) })
+    }
+
+    /// A subscriber of `M` that is drained on a timer and never woken (the recorder, the
+    /// launcher): it adds no wake-ups to the 100 Hz path.
+    pub fn polled_subscriber<M: Message>(&self) -> Result<Sub<M>, IpcError> {
+        let port = self.pubsub::<M>()?.subscriber_builder().create().map_err(err("create subscriber"))?;
+        Ok(Sub { port, listener: None })
+    }
+}
+
+type PortFactoryPubSub<M> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>;
+type PortFactoryEvent = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// Publisher plus notifier of one topic.
+#[derive(Debug)]
+pub struct Pub<M: Message> {
+    port: Publisher<ipc::Service, M, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<M: Message> Pub<M> {
+    /// Stamps `t_publish_ns`, sends, and wakes the listeners. Returns the stamp.
+    pub fn publish(&self, mut msg: M) -> Result<u64, IpcError> {
+        let sample = self.port.loan_uninit().map_err(err("loan"))?;
+        let t = monotonic_ns();
+        msg.set_t_publish_ns(t);
+        sample.write_payload(msg).send().map_err(err("send"))?;
+        // A notify error (for example a missed event deadline) does not mean the message was
+        // lost; the subscriber still receives it on its next wake-up.
+        let _ = self.notifier.notify();
+        Ok(t)
+    }
+
+    /// Delivers history to subscribers that joined since the last send.
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        self.port.update_connections().map_err(err("update connections"))
+    }
+}
+
+/// Subscriber (and, if woken, listener) of one topic.
+#[derive(Debug)]
+pub struct Sub<M: Message> {
+    port: Subscriber<ipc::Service, M, ()>,
+    listener: Option<Listener<ipc::Service>>,
+}
+
+impl<M: Message> Sub<M> {
+    /// The next queued message, copied out of shared memory.
+    pub fn try_recv(&self) -> Result<Option<M>, IpcError> {
+        Ok(self.port.receive().map_err(err("receive"))?.map(|s| *s))
+    }
+
+    /// The listener to attach to a WaitSet (None for polled subscribers).
+    pub fn listener(&self) -> Option<&Listener<ipc::Service>> {
+        self.listener.as_ref()
+    }
+
+    /// Consumes pending wake-ups without blocking.
+    pub fn clear_wakeups(&self) {
+        if let Some(l) = &self.listener {
+            let _ = l.try_wait(|_| {});
+        }
+    }
+
+    /// Sleeps until a wake-up arrives or `timeout` passes (immediately if polled).
+    pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
+        match &self.listener {
+            Some(l) => l.timed_wait(|_| {}, timeout).map(|_| ()).map_err(err("wait")),
+            None => Ok(()),
+        }
+    }
+}

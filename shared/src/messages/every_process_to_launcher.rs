@@ -1,0 +1,107 @@
+//! `Status`: every process to the recorder and the launcher, at 1 Hz and once more at shutdown.
+
+use bytemuck::{Pod, Zeroable};
+use iceoryx2::prelude::ZeroCopySend;
+
+use super::impl_message;
+use crate::latency::HOPS;
+
+/// Bits of [`Status::flags`].
+pub mod status_flags {
+    /// Ports are open; the process answers from now on. The launcher starts the next process.
+    pub const READY: u32 = 1 << 0;
+    /// The last status before a clean exit: counters and percentiles are final.
+    pub const FINAL: u32 = 1 << 1;
+    /// Real-time scheduling was granted.
+    pub const RT_SCHED: u32 = 1 << 2;
+    /// Memory is locked (mlockall).
+    pub const RT_MLOCK: u32 = 1 << 3;
+}
+
+/// Which process sent a [`Status`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum Process {
+    Acquisition = 1,
+    Estimator = 2,
+    Controller = 3,
+    Recorder = 4,
+}
+
+impl Process {
+    pub const ALL: [Process; 4] = [Self::Acquisition, Self::Estimator, Self::Controller, Self::Recorder];
+
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|p| *p as u32 == v)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Acquisition => "acquisition",
+            Self::Estimator => "estimator",
+            Self::Controller => "controller",
+            Self::Recorder => "recorder",
+        }
+    }
+}
+
+/// Heartbeat, counters and latency percentiles of one process.
+///
+/// The `lat_*` arrays are indexed by [`crate::latency::Hop`]; a process fills the hops it
+/// measures and leaves the others at count 0.
+///
+/// History: V1, first layout.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[repr(C)]
+#[type_name("fes::StatusV1")]
+pub struct Status {
+    /// Last tick this process handled.
+    pub seq: u64,
+    /// `t_sample_ns` of that tick (0 before the first).
+    pub t_sample_ns: u64,
+    pub t_publish_ns: u64,
+    /// Time since the process started (ns).
+    pub uptime_ns: u64,
+    /// Ticks handled (samples for acquisition, messages for the others).
+    pub ticks: u64,
+    /// Commands that did not reach acquisition before the next tick.
+    pub deadline_misses: u64,
+    /// Messages lost: sequence gaps seen by a subscriber, or a recorder that fell behind.
+    pub dropped: u64,
+    /// Times the interlock tripped (acquisition only).
+    pub interlock_trips: u64,
+    pub lat_count: [u64; HOPS],
+    pub lat_p50_ns: [u64; HOPS],
+    pub lat_p99_ns: [u64; HOPS],
+    pub lat_p999_ns: [u64; HOPS],
+    pub lat_max_ns: [u64; HOPS],
+    /// [`Process`] as u32.
+    pub process: u32,
+    /// [`status_flags`] bits.
+    pub flags: u32,
+}
+
+impl_message!(
+    Status,
+    topic = "status",
+    history = 0,
+    schema_name = "fes_msgs/msg/Status",
+    schema = "uint64 seq
+uint64 t_sample_ns
+uint64 t_publish_ns
+uint64 uptime_ns
+uint64 ticks
+uint64 deadline_misses
+uint64 dropped
+uint64 interlock_trips
+uint64[5] lat_count
+uint64[5] lat_p50_ns
+uint64[5] lat_p99_ns
+uint64[5] lat_p999_ns
+uint64[5] lat_max_ns
+uint32 process
+uint32 flags
+"
+);
+
+const _: () = assert!(core::mem::size_of::<Status>() == 272);
