@@ -135,6 +135,12 @@ impl Interlock {
         Ok(())
     }
 
+    /// True if a reading is plausible. The loop checks it before publishing, so an implausible
+    /// reading stops stimulation at once instead of after the controller's answer.
+    pub fn sensor_plausible(&self, r: &Reading) -> bool {
+        self.check_sensor(r).is_ok()
+    }
+
     fn check_sensor(&self, r: &Reading) -> Result<(), Reason> {
         let l = &self.limits;
         let ok = r.elbow_rad.is_finite()

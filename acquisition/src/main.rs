@@ -1,1 +1,51 @@
-fn main() {}
+//! `fes-acquisition`: the 100 Hz loop between the exoskeleton and the pipeline.
+//!
+//! Setup (config, real-time, device, ports), the tick loop, shutdown with stimulation off first.
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+
+use fes_acquisition::device::Device;
+use fes_acquisition::virtual_subject::VirtualSubject;
+use fes_shared::cli::CommonArgs;
+use fes_shared::config::Config;
+
+mod tick_loop;
+
+/// The only process that drives the stimulator and the motor. Publishes Sample k at every tick,
+/// applies Command k through the safety interlock, and stops stimulation on any fault.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    #[command(flatten)]
+    common: CommonArgs,
+}
+
+fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
+    match cfg.device.source.as_str() {
+        "virtual" => Ok(Box::new(VirtualSubject::new(&cfg.subject, cfg.session.seed))),
+        other => anyhow::bail!("unknown device source '{other}'"),
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let cfg = args.common.load()?;
+    fes_shared::logging::init(&args.common.log_level).map_err(anyhow::Error::msg)?;
+    let shutdown = fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
+    let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.acquisition);
+    rt.log();
+    let device = open_device(&cfg)?;
+    tick_loop::run(&cfg, device, &rt, &shutdown)
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fes-acquisition: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

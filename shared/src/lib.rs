@@ -5,6 +5,7 @@
 //! Nothing here does I/O on the 100 Hz path except the clock; the algorithms live in the process
 //! crates as pure structs, and this crate only gives them a common language.
 
+pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod ipc;
@@ -14,6 +15,7 @@ pub mod messages;
 pub mod model;
 pub mod rt;
 pub mod shutdown;
+pub mod status;
 
 pub use config::Config;
 pub use messages::{Calibration, Command, Estimate, Message, Sample, Status};
