@@ -1,1 +1,8 @@
+//! Estimator: calibration of the logistic FES-torque model (paper Section 3) and the estimate
+//! published for every sample.
+//!
+//! Pure structs only; the `fes-estimator` binary wires them to iceoryx2.
 
+pub mod calibration;
+pub mod estimate;
+pub mod fit;

@@ -1,0 +1,100 @@
+//! Collects the first stimulation cycle for the calibration fit (paper Section 3).
+//!
+//! A cycle is recognised from the data itself (a stimulation is a run of samples with pulse
+//! width > 0), not from the controller's clock, so the same collector works live, on a replay and
+//! on an offline CSV.
+
+use crate::fit::Point;
+
+/// The points of one calibration cycle.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CycleData {
+    pub points: Vec<Point>,
+    pub first_seq: u64,
+    pub last_seq: u64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Calibrator {
+    stimulations_per_cycle: usize,
+    completed: usize,
+    stimulating: bool,
+    points: Vec<Point>,
+    first_seq: Option<u64>,
+    last_seq: u64,
+}
+
+impl Calibrator {
+    /// `stimulations_per_cycle` is the protocol's number of peaks; `capacity` the expected number
+    /// of stimulating samples per cycle, reserved up front so collecting does not allocate.
+    pub fn new(stimulations_per_cycle: usize, capacity: usize) -> Self {
+        Self {
+            stimulations_per_cycle: stimulations_per_cycle.max(1),
+            completed: 0,
+            stimulating: false,
+            points: Vec::with_capacity(capacity),
+            first_seq: None,
+            last_seq: 0,
+        }
+    }
+
+    /// Stimulations completed so far in the cycle being collected.
+    pub fn completed(&self) -> usize {
+        self.completed
+    }
+
+    /// Feeds one sample; returns the cycle once its last stimulation has ended, then starts over
+    /// (so a failed fit can be retried on the next cycle).
+    pub fn step(&mut self, seq: u64, pw_us: f64, z_nm: f64) -> Option<CycleData> {
+        let on = pw_us > 0.0;
+        if on && z_nm.is_finite() && pw_us.is_finite() {
+            self.first_seq.get_or_insert(seq);
+            self.last_seq = seq;
+            self.points.push(Point { pw_us, tau_nm: z_nm });
+        }
+        let ended = self.stimulating && !on;
+        self.stimulating = on;
+        if ended {
+            self.completed += 1;
+            if self.completed == self.stimulations_per_cycle {
+                let data = CycleData {
+                    points: std::mem::take(&mut self.points),
+                    first_seq: self.first_seq.take().unwrap_or(seq),
+                    last_seq: self.last_seq,
+                };
+                self.completed = 0;
+                return Some(data);
+            }
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_cycle_is_ready_when_its_last_stimulation_ends() {
+        let mut c = Calibrator::new(2, 100);
+        let mut seq = 0;
+        let mut feed = |c: &mut Calibrator, pw: f64, n: usize| {
+            let mut out = None;
+            for _ in 0..n {
+                out = out.or(c.step(seq, pw, pw / 100.0));
+                seq += 1;
+            }
+            out
+        };
+        assert!(feed(&mut c, 0.0, 10).is_none());
+        assert!(feed(&mut c, 150.0, 5).is_none());
+        assert!(feed(&mut c, 0.0, 10).is_none());
+        assert_eq!(c.completed(), 1);
+        assert!(feed(&mut c, 200.0, 5).is_none());
+        let data = feed(&mut c, 0.0, 1).expect("cycle complete");
+        assert_eq!(data.points.len(), 10);
+        assert_eq!((data.first_seq, data.last_seq), (10, 29));
+        assert!(data.points.iter().all(|p| p.pw_us > 0.0));
+        assert_eq!(c.completed(), 0);
+    }
+}

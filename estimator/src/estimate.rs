@@ -1,0 +1,74 @@
+//! The estimate published for every sample.
+//!
+//! Until calibration the fields are NaN and flagged; afterwards the static kind evaluates the
+//! calibrated eq. 1 at the sample's pulse width. The particle filter (a later kind) replaces
+//! `tau_pf`/`x_pf`/`x_avg`; the static model stays as its baseline.
+
+use fes_shared::messages::{Estimate, Sample, estimate_flags};
+use fes_shared::model::{self, Params};
+
+/// `Estimate::kind` of the static calibrated model.
+pub const KIND_STATIC: u32 = 0;
+
+/// The estimate before calibration: nothing is known.
+pub fn uncalibrated(sample: &Sample) -> Estimate {
+    Estimate {
+        seq: sample.seq,
+        t_sample_ns: sample.t_sample_ns,
+        t_publish_ns: 0,
+        tau_pf_nm: f64::NAN,
+        x_pf: [f64::NAN; 4],
+        x_avg: [f64::NAN; 4],
+        tau_model_nm: f64::NAN,
+        ess: f64::NAN,
+        flags: estimate_flags::UNCALIBRATED | estimate_flags::INVALID,
+        kind: KIND_STATIC,
+    }
+}
+
+/// The calibrated model of eq. 1, unchanged over the session.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StaticModel {
+    pub x: Params,
+}
+
+impl StaticModel {
+    /// Without a filter, `tau_pf` equals the model torque, so the controller's error correction
+    /// (`tau_pf - tau_model`) is zero rather than undefined.
+    pub fn estimate(&self, sample: &Sample) -> Estimate {
+        let tau = model::torque(&self.x, sample.pw_us);
+        let mut flags = estimate_flags::STATIC_MODEL;
+        if !tau.is_finite() {
+            flags |= estimate_flags::INVALID;
+        }
+        Estimate {
+            seq: sample.seq,
+            t_sample_ns: sample.t_sample_ns,
+            t_publish_ns: 0,
+            tau_pf_nm: tau,
+            x_pf: self.x,
+            x_avg: self.x,
+            tau_model_nm: tau,
+            ess: f64::NAN,
+            flags,
+            kind: KIND_STATIC,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn static_estimate_is_eq1_at_the_sample_pulse_width() {
+        let m = StaticModel { x: [3.0, 0.03, 0.0, 220.0] };
+        let s = Sample { seq: 5, t_sample_ns: 77, pw_us: 220.0, ..Sample::default() };
+        let e = m.estimate(&s);
+        assert_eq!((e.seq, e.t_sample_ns), (5, 77));
+        assert!((e.tau_model_nm - 1.5).abs() < 1e-12);
+        assert_eq!(e.tau_pf_nm, e.tau_model_nm);
+        assert_eq!(e.flags & estimate_flags::INVALID, 0);
+        assert!(uncalibrated(&s).flags & estimate_flags::UNCALIBRATED != 0);
+    }
+}

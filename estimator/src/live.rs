@@ -1,0 +1,144 @@
+//! The live estimator: wake on each sample, publish its estimate, calibrate when the first cycle
+//! is complete.
+
+use std::sync::mpsc;
+use std::time::Duration;
+
+use tracing::{info, warn};
+
+use fes_estimator::calibration::{Calibrator, CycleData};
+use fes_estimator::estimate::{StaticModel, uncalibrated};
+use fes_estimator::fit::{Fit, FitError, fit_logistic};
+use fes_shared::clock::monotonic_ns;
+use fes_shared::config::{Config, TICK_S};
+use fes_shared::ipc::Ipc;
+use fes_shared::latency::{Hop, Latency};
+use fes_shared::messages::{Calibration, Estimate, Process, Sample};
+use fes_shared::rt::RtReport;
+use fes_shared::shutdown::Shutdown;
+use fes_shared::status::{Counters, StatusReporter};
+
+/// Longest sleep between checks of the shutdown flag and the status timer.
+const IDLE_WAIT: Duration = Duration::from_millis(100);
+
+/// Runs the least-squares fit off the per-sample path: a fit over a cycle takes milliseconds,
+/// longer than the budget of one tick.
+#[derive(Debug)]
+pub struct Fitter {
+    jobs: mpsc::Sender<CycleData>,
+    results: mpsc::Receiver<(CycleData, Result<Fit, FitError>)>,
+}
+
+impl Fitter {
+    pub fn spawn() -> Self {
+        let (jobs, job_rx) = mpsc::channel::<CycleData>();
+        let (res_tx, results) = mpsc::channel();
+        std::thread::Builder::new()
+            .name("fitter".into())
+            .spawn(move || {
+                for data in job_rx {
+                    let fit = fit_logistic(&data.points);
+                    if res_tx.send((data, fit)).is_err() {
+                        break;
+                    }
+                }
+            })
+            .expect("spawn fitter thread");
+        Self { jobs, results }
+    }
+}
+
+pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let ipc = Ipc::open("estimator", &cfg.session.namespace)?;
+    let samples = ipc.subscriber::<Sample>()?;
+    let estimates = ipc.publisher::<Estimate>()?;
+    let calibrations = ipc.publisher::<Calibration>()?;
+    let mut status = StatusReporter::new(&ipc, Process::Estimator, rt)?;
+
+    let p = &cfg.protocol;
+    let step_ticks = (p.step_ms * 1e-3 / TICK_S).ceil() as usize;
+    let capacity = p.peaks_us.len() * (p.up_steps + p.down_steps) as usize * step_ticks + 64;
+    let mut calibrator = Calibrator::new(p.peaks_us.len(), capacity);
+    let min_points = cfg.estimator.calibration_min_points as usize;
+    let mut model: Option<StaticModel> = None;
+    let mut fit_pending = false;
+
+    let mut latency = Latency::new();
+    let mut counters = Counters::default();
+    let mut expected_seq: Option<u64> = None;
+    status.ready(&counters, &latency)?;
+    info!("waiting for samples; calibrating after {} stimulations", p.peaks_us.len());
+
+    while !shutdown.requested() {
+        samples.wait(IDLE_WAIT)?;
+        while let Some(sample) = samples.try_recv()? {
+            let woke = monotonic_ns();
+            if let Some(e) = expected_seq
+                && sample.seq > e
+            {
+                counters.dropped += sample.seq - e;
+            }
+            expected_seq = Some(sample.seq + 1);
+
+            let estimate = match &model {
+                Some(m) => m.estimate(&sample),
+                None => uncalibrated(&sample),
+            };
+            let t_pub = estimates.publish(estimate)?;
+            latency.record(Hop::SampleToEstimate, t_pub.saturating_sub(sample.t_sample_ns));
+            latency.record(Hop::Compute, t_pub - woke);
+            counters.ticks += 1;
+            counters.seq = sample.seq;
+            counters.t_sample_ns = sample.t_sample_ns;
+
+            if model.is_none()
+                && !fit_pending
+                && let Some(cycle) = calibrator.step(sample.seq, sample.pw_us, sample.z_nm)
+            {
+                if cycle.points.len() < min_points {
+                    warn!("calibration cycle has {} points (< {min_points}); waiting for the next cycle", cycle.points.len());
+                } else {
+                    fitter.jobs.send(cycle).map_err(|_| anyhow::anyhow!("fitter thread is gone"))?;
+                    fit_pending = true;
+                }
+            }
+        }
+
+        if let Ok((cycle, fit)) = fitter.results.try_recv() {
+            fit_pending = false;
+            match fit {
+                Ok(fit) => {
+                    let cal = Calibration {
+                        seq: counters.seq,
+                        t_sample_ns: counters.t_sample_ns,
+                        t_publish_ns: 0,
+                        x: fit.x,
+                        rmse_nm: fit.rmse_nm,
+                        spearman_r: fit.spearman_r,
+                        n_points: fit.n_points as u64,
+                        first_seq: cycle.first_seq,
+                        last_seq: cycle.last_seq,
+                    };
+                    calibrations.publish(cal)?;
+                    let [a, b, c, d] = fit.x;
+                    info!(
+                        "calibrated on ticks {}..={} ({} points): a={a:.3} N.m b={b:.5} 1/us c={c:.3} N.m d={d:.1} us, RMSE {:.3} N.m, Spearman R {:.3}",
+                        cycle.first_seq, cycle.last_seq, fit.n_points, fit.rmse_nm, fit.spearman_r
+                    );
+                    model = Some(StaticModel { x: fit.x });
+                }
+                Err(e) => warn!("calibration failed ({e}); retrying on the next cycle"),
+            }
+        }
+        // Late joiners (the launcher, a restarted controller) get the calibration from history.
+        calibrations.update_connections()?;
+        status.tick(monotonic_ns(), &counters, &latency)?;
+    }
+
+    info!("{} estimates, {} samples missed", counters.ticks, counters.dropped);
+    for line in latency.report() {
+        info!("latency {line}");
+    }
+    status.finish(&counters, &latency)?;
+    Ok(())
+}
