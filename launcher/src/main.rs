@@ -1,1 +1,50 @@
-fn main() {}
+//! `fes-launch`: the session supervisor behind `launch.sh`.
+//!
+//! Starts recorder, estimator, controller and acquisition in that order, each once the previous
+//! one reports ready; runs for `--duration` or until SIGINT/SIGTERM; stops acquisition first
+//! (stimulation off), then the rest; prints one summary.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+
+mod session;
+mod summary;
+mod supervisor;
+
+/// Run one FES session: every process of the pipeline, supervised, recorded, summarised.
+#[derive(Debug, Parser)]
+#[command(version)]
+pub struct Args {
+    /// Session config (TOML); see config/default.toml for every field and its unit.
+    #[arg(long, default_value = "config/default.toml")]
+    pub config: PathBuf,
+    /// Wall-clock seconds to run; without it the session runs until Ctrl-C or SIGTERM.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Directory for the recording and the summary (created if missing).
+    #[arg(long, default_value = "recordings")]
+    pub out: PathBuf,
+    /// iceoryx2 namespace, overriding session.namespace (each concurrent session needs its own).
+    #[arg(long)]
+    pub namespace: Option<String>,
+    /// Directory holding the fes-* binaries [default: the directory of fes-launch]
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Log level of every process: error, warn, info, debug or trace.
+    #[arg(long, default_value = "info")]
+    pub log_level: String,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match session::run(&args) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::FAILURE,
+        Err(e) => {
+            eprintln!("fes-launch: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

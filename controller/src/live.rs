@@ -1,0 +1,117 @@
+//! The live controller: sleep on sample and estimate events; publish Command k as soon as
+//! Estimate k is in, or without it (FES 0) once the estimator has had its share of the tick.
+
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+use tracing::{info, warn};
+
+use fes_controller::control::{Controller, Plan};
+use fes_shared::clock::monotonic_ns;
+use fes_shared::config::Config;
+use fes_shared::ipc::Ipc;
+use fes_shared::latency::{Hop, Latency};
+use fes_shared::messages::{Command, Estimate, Process, Sample};
+use fes_shared::rt::RtReport;
+use fes_shared::shutdown::Shutdown;
+use fes_shared::status::{Counters, StatusReporter};
+
+/// Longest sleep between checks of the shutdown flag and the status timer.
+const IDLE_WAIT: Duration = Duration::from_millis(100);
+
+pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let ipc = Ipc::open("controller", &cfg.session.namespace)?;
+    let samples = ipc.subscriber::<Sample>()?;
+    let estimates = ipc.subscriber::<Estimate>()?;
+    let commands = ipc.publisher::<Command>()?;
+    let mut status = StatusReporter::new(&ipc, Process::Controller, rt)?;
+
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| anyhow::anyhow!("create waitset: {e:?}"))?;
+    let listeners = [samples.listener(), estimates.listener()];
+    let _guards = listeners
+        .iter()
+        .flatten()
+        .map(|l| waitset.attach_notification(*l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| anyhow::anyhow!("attach to waitset: {e:?}"))?;
+
+    let mut controller = Controller::new(plan);
+    let estimate_wait_ns = (cfg.device.wall_tick_ns() as f64 * cfg.controller.estimate_wait_fraction) as u64;
+    let mut latency = Latency::new();
+    let mut counters = Counters::default();
+    let mut pending: Option<Sample> = None;
+    let mut late_estimates = 0u64;
+    status.ready(&counters, &latency)?;
+    info!("answering samples; estimate wait {:.2} ms", estimate_wait_ns as f64 / 1e6);
+
+    while !shutdown.requested() {
+        let timeout = match &pending {
+            Some(s) => Duration::from_nanos((s.t_sample_ns + estimate_wait_ns).saturating_sub(monotonic_ns())),
+            None => IDLE_WAIT,
+        };
+        waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+            .map_err(|e| anyhow::anyhow!("wait: {e:?}"))?;
+        let woke = monotonic_ns();
+        samples.clear_wakeups();
+        estimates.clear_wakeups();
+
+        while let Some(s) = samples.try_recv()? {
+            if let Some(old) = pending.replace(s) {
+                // A newer sample overtook one that never got its estimate: answer it without.
+                publish(&commands, &mut controller, &old, None, &mut latency, &mut counters, woke)?;
+            }
+        }
+        while let Some(e) = estimates.try_recv()? {
+            match pending {
+                Some(s) if s.seq == e.seq => {
+                    publish(&commands, &mut controller, &s, Some(&e), &mut latency, &mut counters, woke)?;
+                    pending = None;
+                }
+                _ => late_estimates += 1,
+            }
+        }
+        if let Some(s) = pending
+            && monotonic_ns() >= s.t_sample_ns + estimate_wait_ns
+        {
+            if counters.dropped == 0 {
+                warn!("estimate for tick {} late; commanding FES 0 (counted from now on)", s.seq);
+            }
+            counters.dropped += 1;
+            publish(&commands, &mut controller, &s, None, &mut latency, &mut counters, woke)?;
+            pending = None;
+        }
+        status.tick(monotonic_ns(), &counters, &latency)?;
+    }
+
+    info!("{} commands, {} without estimate, {} estimates too late", counters.ticks, counters.dropped, late_estimates);
+    for line in latency.report() {
+        info!("latency {line}");
+    }
+    status.finish(&counters, &latency)?;
+    Ok(())
+}
+
+fn publish(
+    commands: &fes_shared::ipc::Pub<Command>,
+    controller: &mut Controller,
+    sample: &Sample,
+    estimate: Option<&Estimate>,
+    latency: &mut Latency,
+    counters: &mut Counters,
+    woke: u64,
+) -> anyhow::Result<()> {
+    let cmd = controller.step(sample, estimate);
+    let t_pub = commands.publish(cmd)?;
+    if let Some(e) = estimate {
+        latency.record(Hop::EstimateToCommand, t_pub.saturating_sub(e.t_publish_ns));
+    }
+    latency.record(Hop::Compute, t_pub.saturating_sub(woke));
+    counters.ticks += 1;
+    counters.seq = sample.seq;
+    counters.t_sample_ns = sample.t_sample_ns;
+    Ok(())
+}

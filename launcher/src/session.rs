@@ -1,0 +1,252 @@
+//! One supervised session, start to summary.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use iceoryx2::prelude::*;
+use tracing::{error, info, warn};
+
+use fes_shared::config::Config;
+use fes_shared::ipc::{Ipc, Sub, iceoryx_config};
+use fes_shared::latency::{Hop, Percentiles};
+use fes_shared::messages::{Calibration, Process, Status, status_flags};
+use fes_shared::shutdown::Shutdown;
+
+use crate::Args;
+use crate::summary::Summary;
+use crate::supervisor::{Managed, READY_TIMEOUT, binary};
+
+/// Start order: every consumer is listening before its producer starts.
+const START_ORDER: [Process; 4] = [Process::Recorder, Process::Estimator, Process::Controller, Process::Acquisition];
+/// Stop order: acquisition first, so stimulation is off before anything else stops.
+const STOP_ORDER: [Process; 4] = [Process::Acquisition, Process::Controller, Process::Estimator, Process::Recorder];
+const PROGRESS_PERIOD: Duration = Duration::from_secs(10);
+
+/// What the launcher hears on the status and calibration topics.
+#[derive(Debug)]
+pub struct Monitor {
+    statuses: Sub<Status>,
+    calibrations: Sub<Calibration>,
+    pub latest: HashMap<Process, Status>,
+    pub calibration: Option<Calibration>,
+}
+
+impl Monitor {
+    fn drain(&mut self) {
+        while let Ok(Some(st)) = self.statuses.try_recv() {
+            if let Some(p) = Process::from_u32(st.process) {
+                self.latest.insert(p, st);
+            }
+        }
+        while let Ok(Some(c)) = self.calibrations.try_recv() {
+            self.calibration = Some(c);
+        }
+    }
+
+    fn ready(&self, p: Process) -> bool {
+        self.latest.get(&p).is_some_and(|s| s.flags & status_flags::READY != 0)
+    }
+}
+
+/// UTC date and time as `YYYYmmdd-HHMMSS`, for file names.
+fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()) as i64;
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Howard Hinnant's civil_from_days.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem / 60 % 60, rem % 60)
+}
+
+/// Refuses a namespace in which live processes already run (another session would mix with
+/// ours); dead ones are cleaned by iceoryx2 when our processes create their nodes.
+fn check_namespace_free(ns: &str) -> anyhow::Result<()> {
+    let cfg = iceoryx_config(ns)?;
+    let mut alive = 0;
+    Node::<ipc::Service>::list(&cfg, |state| {
+        if let NodeState::Alive(_) = state {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| anyhow::anyhow!("list iceoryx2 nodes: {e:?}"))?;
+    if alive > 0 {
+        bail!("namespace '{ns}' is in use by {alive} running process(es); stop that session or pass --namespace");
+    }
+    Ok(())
+}
+
+fn bin_dir(args: &Args) -> anyhow::Result<PathBuf> {
+    let dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()?.parent().context("launcher has no directory")?.to_path_buf(),
+    };
+    for p in START_ORDER {
+        let bin = binary(&dir, p);
+        if !bin.is_file() {
+            bail!("{} is missing: build with `cargo build --release --workspace` (launch.sh does)", bin.display());
+        }
+    }
+    Ok(dir)
+}
+
+/// Waits until `p` reports ready; Err with the reason otherwise.
+fn wait_ready(monitor: &mut Monitor, child: &mut Managed, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let start = Instant::now();
+    loop {
+        monitor.drain();
+        if monitor.ready(child.process) {
+            return Ok(());
+        }
+        if let Some(st) = child.poll() {
+            bail!("{} exited during start-up ({st})", child.process.name());
+        }
+        if shutdown.requested() {
+            bail!("interrupted during start-up");
+        }
+        if start.elapsed() > READY_TIMEOUT {
+            bail!("{} did not report ready within {} s", child.process.name(), READY_TIMEOUT.as_secs());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn progress(monitor: &Monitor, elapsed: Duration) {
+    let Some(acq) = monitor.latest.get(&Process::Acquisition) else { return };
+    let e2e = Percentiles::from_status(acq, Hop::EndToEnd);
+    let cal = if monitor.calibration.is_some() { "calibrated" } else { "calibrating" };
+    info!(
+        "t={:.0}s ticks={} misses={} e2e p99={:.0}us max={:.0}us trips={} {cal}",
+        elapsed.as_secs_f64(),
+        acq.ticks,
+        acq.deadline_misses,
+        e2e.p99 as f64 / 1e3,
+        e2e.max as f64 / 1e3,
+        acq.interlock_trips
+    );
+}
+
+/// Runs a whole session; Ok(true) if every process started, ran and stopped cleanly.
+pub fn run(args: &Args) -> anyhow::Result<bool> {
+    let mut cfg = Config::load(&args.config)?;
+    if let Some(ns) = &args.namespace {
+        cfg.session.namespace = ns.clone();
+        cfg.validate()?;
+    }
+    if let Some(d) = args.duration
+        && !(d.is_finite() && d > 0.0)
+    {
+        bail!("--duration must be a positive number of seconds, got {d}");
+    }
+    fes_shared::logging::init(&args.log_level).map_err(anyhow::Error::msg)?;
+    let shutdown = Shutdown::install().context("install signal handlers")?;
+    let ns = cfg.session.namespace.clone();
+    let bins = bin_dir(args)?;
+    check_namespace_free(&ns)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("create {}", args.out.display()))?;
+    let session_id = format!("{}-{ns}", utc_stamp());
+    let recording = args.out.join(format!("{session_id}.mcap"));
+
+    let ipc = Ipc::open("launcher", &ns)?;
+    let mut monitor = Monitor {
+        statuses: ipc.polled_subscriber::<Status>()?,
+        calibrations: ipc.polled_subscriber::<Calibration>()?,
+        latest: HashMap::new(),
+        calibration: None,
+    };
+
+    let common = vec![
+        "--config".to_string(),
+        args.config.display().to_string(),
+        "--namespace".into(),
+        ns.clone(),
+        "--log-level".into(),
+        args.log_level.clone(),
+    ];
+    info!("session {session_id}: config {}, recording {}", args.config.display(), recording.display());
+
+    let mut children: Vec<Managed> = Vec::new();
+    let mut failure: Option<String> = None;
+    for p in START_ORDER {
+        let mut argv = common.clone();
+        if p == Process::Recorder {
+            argv.splice(0..0, ["record".to_string()]);
+            argv.extend(["--output".to_string(), recording.display().to_string()]);
+        }
+        let mut child = Managed::spawn(&bins, p, &argv)?;
+        let ready = wait_ready(&mut monitor, &mut child, &shutdown);
+        info!("{} started (pid {})", p.name(), child.pid());
+        children.push(child);
+        if let Err(e) = ready {
+            failure = Some(format!("start-up failed: {e:#}"));
+            break;
+        }
+    }
+
+    let start = Instant::now();
+    let mut next_progress = start + PROGRESS_PERIOD;
+    if failure.is_none() {
+        info!("all processes ready; running {}", match args.duration {
+            Some(d) => format!("for {d} s"),
+            None => "until Ctrl-C".to_string(),
+        });
+    }
+    while failure.is_none() {
+        std::thread::sleep(Duration::from_millis(20));
+        monitor.drain();
+        if shutdown.requested() {
+            info!("stop requested");
+            break;
+        }
+        if args.duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+            break;
+        }
+        if let Some(c) = children.iter_mut().find_map(|c| c.poll().map(|st| (c.process, st))) {
+            failure = Some(format!("{} exited unexpectedly ({})", c.0.name(), c.1));
+            break;
+        }
+        if Instant::now() >= next_progress {
+            progress(&monitor, start.elapsed());
+            next_progress += PROGRESS_PERIOD;
+        }
+    }
+    let wall = start.elapsed();
+
+    if let Some(f) = &failure {
+        error!("{f}");
+    }
+    for p in STOP_ORDER {
+        if let Some(child) = children.iter_mut().find(|c| c.process == p) {
+            let st = child.stop(|| monitor.drain());
+            if child.killed {
+                warn!("{} did not stop within the timeout and was killed", p.name());
+            } else if !st.success() {
+                warn!("{} exited with {st}", p.name());
+            }
+        }
+    }
+    monitor.drain();
+
+    let summary = Summary::new(&cfg, &session_id, wall, &monitor, &children, &recording, failure.as_deref());
+    let text = summary.render();
+    println!("{text}");
+    let summary_path = args.out.join(format!("{session_id}.summary.txt"));
+    if let Err(e) = std::fs::write(&summary_path, &text) {
+        warn!("could not write {}: {e}", summary_path.display());
+    }
+    Ok(summary.ok())
+}
+
+/// Size of a file in MiB, if it exists.
+pub fn size_mib(path: &Path) -> Option<f64> {
+    std::fs::metadata(path).ok().map(|m| m.len() as f64 / (1024.0 * 1024.0))
+}

@@ -1,0 +1,137 @@
+//! The live recorder: drains every subscriber on a timer (it is never woken by the pipeline, so it
+//! cannot slow it down), writes what it finds, and closes a chunk at every flush interval so that
+//! a crash loses at most that much.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use tracing::{info, warn};
+
+use fes_recorder::recording::{Channel, Recording};
+use fes_shared::clock::{monotonic_ns, sleep_until, wall_offset_ns, NS_PER_MS};
+use fes_shared::config::Config;
+use fes_shared::ipc::{Ipc, Sub};
+use fes_shared::latency::{Hop, Latency};
+use fes_shared::messages::{Calibration, Command, Estimate, Message, Process, Sample, Status};
+use fes_shared::rt::RtReport;
+use fes_shared::shutdown::Shutdown;
+use fes_shared::status::{Counters, StatusReporter};
+
+/// One topic: its subscriber and its channel in the file.
+struct Topic<M: Message> {
+    sub: Sub<M>,
+    ch: Channel<M>,
+}
+
+impl<M: Message> Topic<M> {
+    fn open(ipc: &Ipc, rec: &mut Recording) -> anyhow::Result<Self> {
+        Ok(Self { sub: ipc.polled_subscriber::<M>()?, ch: rec.add_channel::<M>()? })
+    }
+
+    /// Writes everything queued; returns how many messages.
+    fn drain(&mut self, rec: &mut Recording) -> anyhow::Result<u64> {
+        let mut n = 0;
+        while let Some(m) = self.sub.try_recv()? {
+            rec.write(&mut self.ch, &m)?;
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
+struct Topics {
+    sample: Topic<Sample>,
+    estimate: Topic<Estimate>,
+    command: Topic<Command>,
+    calibration: Topic<Calibration>,
+    status: Topic<Status>,
+}
+
+impl Topics {
+    fn drain(&mut self, rec: &mut Recording) -> anyhow::Result<u64> {
+        Ok(self.sample.drain(rec)?
+            + self.estimate.drain(rec)?
+            + self.command.drain(rec)?
+            + self.calibration.drain(rec)?
+            + self.status.drain(rec)?)
+    }
+
+    /// Messages lost upstream of the file (sequence gaps of the per-tick topics).
+    fn gaps(&self) -> u64 {
+        self.sample.ch.gaps() + self.estimate.ch.gaps() + self.command.ch.gaps()
+    }
+
+    fn report(&self) -> String {
+        format!(
+            "samples {}, estimates {}, commands {}, calibrations {}, statuses {}",
+            self.sample.ch.written(),
+            self.estimate.ch.written(),
+            self.command.ch.written(),
+            self.calibration.ch.written(),
+            self.status.ch.written()
+        )
+    }
+}
+
+fn session_metadata(cfg: &Config) -> BTreeMap<String, String> {
+    BTreeMap::from([
+        ("subject_id".into(), cfg.session.subject_id.clone()),
+        ("seed".into(), cfg.session.seed.to_string()),
+        ("namespace".into(), cfg.session.namespace.clone()),
+        ("software_version".into(), env!("CARGO_PKG_VERSION").into()),
+        ("time_scale".into(), cfg.device.time_scale.to_string()),
+    ])
+}
+
+pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let mut rec = Recording::create(output, &cfg.recorder.compression, wall_offset_ns())?;
+    rec.metadata("session", session_metadata(cfg))?;
+    rec.metadata("config", BTreeMap::from([("toml".to_string(), cfg.to_toml())]))?;
+
+    let ipc = Ipc::open("recorder", &cfg.session.namespace)?;
+    let mut topics = Topics {
+        sample: Topic::open(&ipc, &mut rec)?,
+        estimate: Topic::open(&ipc, &mut rec)?,
+        command: Topic::open(&ipc, &mut rec)?,
+        calibration: Topic::open(&ipc, &mut rec)?,
+        status: Topic::open(&ipc, &mut rec)?,
+    };
+    rec.flush()?;
+    let mut status = StatusReporter::new(&ipc, Process::Recorder, rt)?;
+    let mut latency = Latency::new();
+    let mut counters = Counters::default();
+    status.ready(&counters, &latency)?;
+    info!("recording to {}", output.display());
+
+    let poll_ns = cfg.recorder.poll_interval_ms * NS_PER_MS;
+    let flush_ns = cfg.recorder.flush_interval_ms * NS_PER_MS;
+    let mut next_poll = monotonic_ns();
+    let mut next_flush = next_poll + flush_ns;
+    let mut last_gaps = 0;
+    while !shutdown.requested() {
+        next_poll += poll_ns;
+        sleep_until(next_poll);
+        let woke = monotonic_ns();
+        counters.ticks += topics.drain(&mut rec)?;
+        if woke >= next_flush {
+            rec.flush()?;
+            next_flush = woke + flush_ns;
+        }
+        latency.record(Hop::Compute, monotonic_ns() - woke);
+        counters.dropped = topics.gaps();
+        if counters.dropped > last_gaps {
+            warn!("{} messages missing upstream so far", counters.dropped);
+            last_gaps = counters.dropped;
+        }
+        status.tick(monotonic_ns(), &counters, &latency)?;
+    }
+
+    // The other processes have stopped (the launcher stops the recorder last): take what is left,
+    // then the summary.
+    counters.ticks += topics.drain(&mut rec)?;
+    status.finish(&counters, &latency)?;
+    topics.drain(&mut rec)?; // our own final status
+    rec.finish()?;
+    info!("finished {}: {}; {} missing upstream", output.display(), topics.report(), topics.gaps());
+    Ok(())
+}
