@@ -90,20 +90,24 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
             let t_pub = samples.publish(sample)?;
             latency.record(Hop::Compute, t_pub - wake);
 
+            // Command k is due before tick k+1. If the OS woke us late, the chain still gets half
+            // a period to answer, so a stall costs the ticks it covers and no more.
             let deadline = scheduled + period;
-            let command = wait_for_command(&commands, k, deadline)?;
+            let late_wakeup = wake - scheduled > period / 2;
+            if late_wakeup {
+                counters.late_wakeups += 1;
+            }
+            let command = wait_for_command(&commands, k, deadline.max(wake + period / 2))?;
             let now = monotonic_ns();
             state_flags = 0;
             last_latency_ns = 0;
-            match &command {
-                Some((c, arrived)) => {
-                    last_latency_ns = arrived.saturating_sub(c.t_sample_ns);
-                    latency.record(Hop::EndToEnd, last_latency_ns);
-                }
-                None => {
-                    counters.deadline_misses += 1;
-                    state_flags |= sample_flags::DEADLINE_MISSED;
-                }
+            if let Some((c, arrived)) = &command {
+                last_latency_ns = arrived.saturating_sub(c.t_sample_ns);
+                latency.record(Hop::EndToEnd, last_latency_ns);
+            }
+            if command.as_ref().is_none_or(|(_, arrived)| *arrived > deadline) {
+                counters.deadline_misses += 1;
+                state_flags |= sample_flags::DEADLINE_MISSED;
             }
 
             let verdict = interlock.step(now, command.as_ref().map(|(c, _)| c), &reading);
@@ -128,7 +132,10 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
 
     // Rule 4: stimulation off before anything else shuts down, also after an error.
     let off = device.apply(interlock.shutdown());
-    info!("stimulation off; {} ticks, {} deadline misses, {} interlock trips", counters.ticks, counters.deadline_misses, counters.interlock_trips);
+    info!(
+        "stimulation off; {} ticks, {} deadline misses, {} late wake-ups, {} interlock trips",
+        counters.ticks, counters.deadline_misses, counters.late_wakeups, counters.interlock_trips
+    );
     for line in latency.report() {
         info!("latency {line}");
     }
@@ -137,9 +144,9 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
     result
 }
 
-/// Waits for Command `k` until `deadline_ns`; returns it with its arrival time. Older commands
+/// Waits for Command `k` until `until_ns`; returns it with its arrival time. Older commands
 /// (answers to earlier ticks that came late) are discarded.
-fn wait_for_command(commands: &Sub<Command>, k: u64, deadline_ns: u64) -> anyhow::Result<Option<(Command, u64)>> {
+fn wait_for_command(commands: &Sub<Command>, k: u64, until_ns: u64) -> anyhow::Result<Option<(Command, u64)>> {
     loop {
         while let Some(c) = commands.try_recv()? {
             if c.seq == k {
@@ -147,9 +154,9 @@ fn wait_for_command(commands: &Sub<Command>, k: u64, deadline_ns: u64) -> anyhow
             }
         }
         let now = monotonic_ns();
-        if now >= deadline_ns {
+        if now >= until_ns {
             return Ok(None);
         }
-        commands.wait(Duration::from_nanos(deadline_ns - now))?;
+        commands.wait(Duration::from_nanos(until_ns - now))?;
     }
 }

@@ -82,6 +82,7 @@ impl Summary {
                     self.time_scale
                 );
                 let _ = writeln!(s, "deadline misses  {} (command k not at acquisition before tick k+1)", acq.deadline_misses);
+                let _ = writeln!(s, "late wake-ups    {} (ticks at which the OS woke acquisition over half a period late)", acq.late_wakeups);
                 let _ = writeln!(s, "interlock trips  {}", acq.interlock_trips);
                 let _ = writeln!(s, "end-to-end       {}", Percentiles::from_status(acq, Hop::EndToEnd));
                 let _ = writeln!(s, "tick jitter      {}", Percentiles::from_status(acq, Hop::TickJitter));

@@ -8,7 +8,7 @@
 use std::time::Duration;
 
 use iceoryx2::config::Config as IoxConfig;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -187,7 +187,11 @@ impl<M: Message> Sub<M> {
     /// Sleeps until a wake-up arrives or `timeout` passes (immediately if polled).
     pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
         match &self.listener {
-            Some(l) => l.timed_wait(|_| {}, timeout).map(|_| ()).map_err(err("wait")),
+            // A signal ends the wait early; the caller's loop then sees its shutdown flag.
+            Some(l) => match l.timed_wait(|_| {}, timeout) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+                Err(e) => Err(err("wait")(e)),
+            },
             None => Ok(()),
         }
     }

@@ -17,6 +17,7 @@ pub struct Counters {
     pub ticks: u64,
     pub deadline_misses: u64,
     pub dropped: u64,
+    pub late_wakeups: u64,
     pub interlock_trips: u64,
 }
 
@@ -50,6 +51,7 @@ impl StatusReporter {
             ticks: c.ticks,
             deadline_misses: c.deadline_misses,
             dropped: c.dropped,
+            late_wakeups: c.late_wakeups,
             interlock_trips: c.interlock_trips,
             process: self.process as u32,
             flags: flags | self.rt_flags,

@@ -68,6 +68,9 @@ pub struct Status {
     pub deadline_misses: u64,
     /// Messages lost: sequence gaps seen by a subscriber, or a recorder that fell behind.
     pub dropped: u64,
+    /// Ticks at which acquisition woke more than half a period late: the OS (or hypervisor) did
+    /// not run it in time. Misses on such ticks come from the machine, not from a pipeline hop.
+    pub late_wakeups: u64,
     /// Times the interlock tripped (acquisition only).
     pub interlock_trips: u64,
     pub lat_count: [u64; HOPS],
@@ -93,6 +96,7 @@ uint64 uptime_ns
 uint64 ticks
 uint64 deadline_misses
 uint64 dropped
+uint64 late_wakeups
 uint64 interlock_trips
 uint64[5] lat_count
 uint64[5] lat_p50_ns
@@ -104,4 +108,4 @@ uint32 flags
 "
 );
 
-const _: () = assert!(core::mem::size_of::<Status>() == 272);
+const _: () = assert!(core::mem::size_of::<Status>() == 280);
