@@ -125,11 +125,20 @@ impl Interlock {
     }
 
     fn check_command(&self, c: &Command) -> Result<(), Reason> {
-        let fields = [c.pw_us, c.motor_nm, c.needed_nm, c.fes_target_nm, c.fes_share];
+        let fields = [
+            c.pw_us,
+            c.motor_nm,
+            c.needed_nm,
+            c.fes_target_nm,
+            c.fes_share,
+        ];
         if !fields.iter().all(|v| v.is_finite()) || Mode::from_u32(c.mode).is_none() {
             return Err(Reason::NonFiniteCommand);
         }
-        if c.pw_us < 0.0 || c.pw_us > self.limits.pw_max_us || c.motor_nm.abs() > self.limits.motor_max_nm {
+        if c.pw_us < 0.0
+            || c.pw_us > self.limits.pw_max_us
+            || c.motor_nm.abs() > self.limits.motor_max_nm
+        {
             return Err(Reason::CommandOutOfRange);
         }
         Ok(())
@@ -147,7 +156,11 @@ impl Interlock {
             && r.sea_deflection_rad.is_finite()
             && (l.elbow_min_rad..=l.elbow_max_rad).contains(&r.elbow_rad)
             && r.sea_deflection_rad.abs() <= l.max_deflection_rad;
-        if ok { Ok(()) } else { Err(Reason::SensorImplausible) }
+        if ok {
+            Ok(())
+        } else {
+            Err(Reason::SensorImplausible)
+        }
     }
 
     /// One tick: `command` is Command k if it arrived in time for tick k, `now_ns` the monotonic
@@ -158,8 +171,12 @@ impl Interlock {
             Some((c, Ok(()))) => {
                 self.last_valid_ns = Some(now_ns);
                 self.valid_streak = self.valid_streak.saturating_add(1);
-                let stimulate = matches!(Mode::from_u32(c.mode), Some(Mode::Protocol | Mode::Assist));
-                self.requested = Drive { pw_us: if stimulate { c.pw_us } else { 0.0 }, motor_nm: c.motor_nm };
+                let stimulate =
+                    matches!(Mode::from_u32(c.mode), Some(Mode::Protocol | Mode::Assist));
+                self.requested = Drive {
+                    pw_us: if stimulate { c.pw_us } else { 0.0 },
+                    motor_nm: c.motor_nm,
+                };
             }
             Some((_, Err(reason))) => fault = Some(reason),
             None => self.valid_streak = 0,
@@ -189,7 +206,11 @@ impl Interlock {
         }
 
         let mut flags = 0;
-        let target_pw = if self.trip == Reason::None { self.requested.pw_us.clamp(0.0, self.limits.pw_max_us) } else { 0.0 };
+        let target_pw = if self.trip == Reason::None {
+            self.requested.pw_us.clamp(0.0, self.limits.pw_max_us)
+        } else {
+            0.0
+        };
         // Increases are slew-limited; decreases take effect at once.
         let mut pw = target_pw.min(self.applied_pw_us + self.limits.slew_up_us_per_tick);
 
@@ -211,14 +232,30 @@ impl Interlock {
         }
         self.applied_pw_us = pw;
 
-        let motor_nm = if self.trip == Reason::None { self.requested.motor_nm.clamp(-self.limits.motor_max_nm, self.limits.motor_max_nm) } else { 0.0 };
+        let motor_nm = if self.trip == Reason::None {
+            self.requested
+                .motor_nm
+                .clamp(-self.limits.motor_max_nm, self.limits.motor_max_nm)
+        } else {
+            0.0
+        };
         match self.trip {
             Reason::None => {}
             Reason::Watchdog => flags |= sample_flags::INTERLOCK_TRIPPED | sample_flags::WATCHDOG,
-            Reason::SensorImplausible => flags |= sample_flags::INTERLOCK_TRIPPED | sample_flags::SENSOR_FAULT,
+            Reason::SensorImplausible => {
+                flags |= sample_flags::INTERLOCK_TRIPPED | sample_flags::SENSOR_FAULT
+            }
             _ => flags |= sample_flags::INTERLOCK_TRIPPED,
         }
-        Verdict { drive: Drive { pw_us: pw, motor_nm }, flags, reason: self.trip, newly_tripped }
+        Verdict {
+            drive: Drive {
+                pw_us: pw,
+                motor_nm,
+            },
+            flags,
+            reason: self.trip,
+            newly_tripped,
+        }
     }
 
     /// SIGINT/SIGTERM: stimulation off, motor to its safe hold, for good.
@@ -242,11 +279,19 @@ mod tests {
     }
 
     fn ok_reading() -> Reading {
-        Reading { elbow_rad: 0.4, sea_deflection_rad: -0.02, tau_fes_true_nm: f64::NAN }
+        Reading {
+            elbow_rad: 0.4,
+            sea_deflection_rad: -0.02,
+            tau_fes_true_nm: f64::NAN,
+        }
     }
 
     fn cmd(pw_us: f64) -> Command {
-        Command { pw_us, mode: Mode::Protocol as u32, ..Command::default() }
+        Command {
+            pw_us,
+            mode: Mode::Protocol as u32,
+            ..Command::default()
+        }
     }
 
     /// Runs `ticks` ticks of 10 ms with the same command; returns the last verdict.
@@ -292,7 +337,10 @@ mod tests {
 
     #[test]
     fn rule1_the_hard_limit_caps_any_configured_maximum() {
-        let l = Limits::from_config(&Safety { pw_max_us: 10_000.0, ..Safety::default() });
+        let l = Limits::from_config(&Safety {
+            pw_max_us: 10_000.0,
+            ..Safety::default()
+        });
         assert_eq!(l.pw_max_us, HARD_PW_LIMIT_US);
     }
 
@@ -327,23 +375,48 @@ mod tests {
     #[test]
     fn rule3_non_finite_commands_stop_stimulation() {
         for bad in [
-            Command { pw_us: f64::NAN, ..cmd(0.0) },
-            Command { motor_nm: f64::INFINITY, ..cmd(100.0) },
-            Command { fes_share: f64::NAN, ..cmd(100.0) },
-            Command { mode: 99, ..cmd(100.0) },
+            Command {
+                pw_us: f64::NAN,
+                ..cmd(0.0)
+            },
+            Command {
+                motor_nm: f64::INFINITY,
+                ..cmd(100.0)
+            },
+            Command {
+                fes_share: f64::NAN,
+                ..cmd(100.0)
+            },
+            Command {
+                mode: 99,
+                ..cmd(100.0)
+            },
         ] {
             let (mut il, mut t) = stimulating(200.0);
             let v = run(&mut il, &mut t, 1, Some(bad));
-            assert_eq!((v.drive.pw_us, v.reason), (0.0, Reason::NonFiniteCommand), "{bad:?}");
+            assert_eq!(
+                (v.drive.pw_us, v.reason),
+                (0.0, Reason::NonFiniteCommand),
+                "{bad:?}"
+            );
         }
     }
 
     #[test]
     fn rule3_implausible_sensor_readings_stop_stimulation() {
         for bad in [
-            Reading { elbow_rad: f64::NAN, ..ok_reading() },
-            Reading { elbow_rad: 3.0, ..ok_reading() },
-            Reading { sea_deflection_rad: 1.5, ..ok_reading() },
+            Reading {
+                elbow_rad: f64::NAN,
+                ..ok_reading()
+            },
+            Reading {
+                elbow_rad: 3.0,
+                ..ok_reading()
+            },
+            Reading {
+                sea_deflection_rad: 1.5,
+                ..ok_reading()
+            },
         ] {
             let (mut il, mut t) = stimulating(200.0);
             t += 10 * MS;
@@ -358,10 +431,17 @@ mod tests {
         let (mut il, mut t) = stimulating(200.0);
         run(&mut il, &mut t, 1, Some(cmd(f64::NAN)));
         let v = run(&mut il, &mut t, 9, Some(cmd(200.0)));
-        assert_eq!(v.drive.pw_us, 0.0, "resumed before resume_after_valid commands");
+        assert_eq!(
+            v.drive.pw_us, 0.0,
+            "resumed before resume_after_valid commands"
+        );
         let v = run(&mut il, &mut t, 1, Some(cmd(200.0)));
         assert_eq!(v.reason, Reason::None);
-        assert_eq!(v.drive.pw_us, limits().slew_up_us_per_tick, "must ramp from 0, not jump");
+        assert_eq!(
+            v.drive.pw_us,
+            limits().slew_up_us_per_tick,
+            "must ramp from 0, not jump"
+        );
     }
 
     #[test]
@@ -393,7 +473,10 @@ mod tests {
             let v = run(&mut il, &mut t, 1, Some(cmd(100.0)));
             if v.drive.pw_us > 0.0 {
                 on += 1;
-                assert!(on <= l.max_continuous_ticks, "stimulated {on} ticks in a row");
+                assert!(
+                    on <= l.max_continuous_ticks,
+                    "stimulated {on} ticks in a row"
+                );
             } else if on > 0 {
                 assert!(v.flags & sample_flags::FORCED_REST != 0);
                 first_rest.get_or_insert(k);
@@ -418,7 +501,15 @@ mod tests {
     fn idle_and_safe_modes_never_stimulate() {
         for mode in [Mode::Idle, Mode::Safe] {
             let (mut il, mut t) = stimulating(200.0);
-            let v = run(&mut il, &mut t, 1, Some(Command { mode: mode as u32, ..cmd(200.0) }));
+            let v = run(
+                &mut il,
+                &mut t,
+                1,
+                Some(Command {
+                    mode: mode as u32,
+                    ..cmd(200.0)
+                }),
+            );
             assert_eq!(v.drive.pw_us, 0.0);
         }
     }

@@ -25,7 +25,10 @@ struct Args {
 
 fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
     match cfg.device.source.as_str() {
-        "virtual" => Ok(Box::new(VirtualSubject::new(&cfg.subject, cfg.session.seed))),
+        "virtual" => Ok(Box::new(VirtualSubject::new(
+            &cfg.subject,
+            cfg.session.seed,
+        ))),
         other => anyhow::bail!("unknown device source '{other}'"),
     }
 }

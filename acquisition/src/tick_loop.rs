@@ -21,7 +21,12 @@ use fes_shared::status::{Counters, StatusReporter};
 /// Time between the process being ready and tick 0, so the first tick is not late (ns).
 const START_DELAY_NS: u64 = 20_000_000;
 
-pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+pub fn run(
+    cfg: &Config,
+    mut device: Box<dyn Device>,
+    rt: &RtReport,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
     let ipc = Ipc::open("acquisition", &cfg.session.namespace)?;
     let samples = ipc.publisher::<Sample>()?;
     let commands = ipc.subscriber::<Command>()?;
@@ -32,10 +37,16 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
     let mut latency = Latency::new();
     let mut counters = Counters::default();
     let period = cfg.device.wall_tick_ns();
-    let simulated = if device.simulated() { sample_flags::SIMULATED } else { 0 };
+    let simulated = if device.simulated() {
+        sample_flags::SIMULATED
+    } else {
+        0
+    };
 
     // Nothing is applied before the first valid commands arm the interlock.
-    device.apply(Drive::default()).context("device: initial safe state")?;
+    device
+        .apply(Drive::default())
+        .context("device: initial safe state")?;
     status.ready(&counters, &latency)?;
     info!(
         "ticking every {:.3} ms wall (time scale {}), namespace '{}'",
@@ -63,7 +74,9 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
             let reading = device.read().context("device read")?;
             if !interlock.sensor_plausible(&reading) && applied.pw_us > 0.0 {
                 // Do not wait for the controller: stop now; the interlock flags it below.
-                device.apply(Drive::default()).context("device: stop on sensor fault")?;
+                device
+                    .apply(Drive::default())
+                    .context("device: stop on sensor fault")?;
                 applied.pw_us = 0.0;
             }
             let t = arm.torques(&reading);
@@ -105,7 +118,10 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
                 last_latency_ns = arrived.saturating_sub(c.t_sample_ns);
                 latency.record(Hop::EndToEnd, last_latency_ns);
             }
-            if command.as_ref().is_none_or(|(_, arrived)| *arrived > deadline) {
+            if command
+                .as_ref()
+                .is_none_or(|(_, arrived)| *arrived > deadline)
+            {
                 counters.deadline_misses += 1;
                 state_flags |= sample_flags::DEADLINE_MISSED;
             }
@@ -113,7 +129,10 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
             let verdict = interlock.step(now, command.as_ref().map(|(c, _)| c), &reading);
             device.apply(verdict.drive).context("device write")?;
             if verdict.newly_tripped {
-                warn!("interlock tripped at tick {k}: {}; stimulation off", verdict.reason.describe());
+                warn!(
+                    "interlock tripped at tick {k}: {}; stimulation off",
+                    verdict.reason.describe()
+                );
             } else if reason != Reason::None && verdict.reason == Reason::None {
                 info!("interlock armed at tick {k}: valid commands");
             }
@@ -146,7 +165,11 @@ pub fn run(cfg: &Config, mut device: Box<dyn Device>, rt: &RtReport, shutdown: &
 
 /// Waits for Command `k` until `until_ns`; returns it with its arrival time. Older commands
 /// (answers to earlier ticks that came late) are discarded.
-fn wait_for_command(commands: &Sub<Command>, k: u64, until_ns: u64) -> anyhow::Result<Option<(Command, u64)>> {
+fn wait_for_command(
+    commands: &Sub<Command>,
+    k: u64,
+    until_ns: u64,
+) -> anyhow::Result<Option<(Command, u64)>> {
     loop {
         while let Some(c) = commands.try_recv()? {
             if c.seq == k {

@@ -27,13 +27,20 @@ pub struct ArmModel {
 
 impl ArmModel {
     pub fn from_config(subject: &Subject) -> Self {
-        Self { gravity_nm: subject.gravity_nm, stiffness_nm_per_rad: subject.sea_stiffness_nm_per_rad }
+        Self {
+            gravity_nm: subject.gravity_nm,
+            stiffness_nm_per_rad: subject.sea_stiffness_nm_per_rad,
+        }
     }
 
     pub fn torques(&self, r: &Reading) -> Torques {
         let tau_g_nm = self.gravity_nm * r.elbow_rad.sin();
         let tau_a_nm = self.stiffness_nm_per_rad * r.sea_deflection_rad;
-        Torques { tau_g_nm, tau_a_nm, z_nm: tau_g_nm - tau_a_nm }
+        Torques {
+            tau_g_nm,
+            tau_a_nm,
+            z_nm: tau_g_nm - tau_a_nm,
+        }
     }
 }
 
@@ -43,8 +50,15 @@ mod tests {
 
     #[test]
     fn z_is_gravity_minus_sea_torque() {
-        let arm = ArmModel { gravity_nm: 2.0, stiffness_nm_per_rad: 20.0 };
-        let t = arm.torques(&Reading { elbow_rad: std::f64::consts::FRAC_PI_2, sea_deflection_rad: -0.05, tau_fes_true_nm: f64::NAN });
+        let arm = ArmModel {
+            gravity_nm: 2.0,
+            stiffness_nm_per_rad: 20.0,
+        };
+        let t = arm.torques(&Reading {
+            elbow_rad: std::f64::consts::FRAC_PI_2,
+            sea_deflection_rad: -0.05,
+            tau_fes_true_nm: f64::NAN,
+        });
         assert!((t.tau_g_nm - 2.0).abs() < 1e-12);
         assert!((t.tau_a_nm + 1.0).abs() < 1e-12);
         assert!((t.z_nm - 3.0).abs() < 1e-12);

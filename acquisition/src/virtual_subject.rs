@@ -48,7 +48,11 @@ const SUBSTEPS: usize = (TICK_S / SUBSTEP_S + 0.5) as usize;
 
 /// Fraction of the maximal force recruited at pulse width `pw_us` (Ding 2007).
 pub fn recruitment(pw_us: f64) -> f64 {
-    if pw_us <= ding::PD0_US { 0.0 } else { 1.0 - (-(pw_us - ding::PD0_US) / ding::PDT_US).exp() }
+    if pw_us <= ding::PD0_US {
+        0.0
+    } else {
+        1.0 - (-(pw_us - ding::PD0_US) / ding::PDT_US).exp()
+    }
 }
 
 /// The biceps' force and fatigue state.
@@ -150,10 +154,14 @@ impl VirtualSubject {
         let mut s = Self {
             p: p.clone(),
             muscle: Muscle::new(p.fatigue_factor),
-            arm: Arm { theta: p.motor_angle_rad, omega: 0.0 },
+            arm: Arm {
+                theta: p.motor_angle_rad,
+                omega: 0.0,
+            },
             drive: Drive::default(),
             rng: Pcg64Mcg::seed_from_u64(seed),
-            noise: Normal::new(0.0, p.angle_noise_rad).expect("validated: noise is finite and >= 0"),
+            noise: Normal::new(0.0, p.angle_noise_rad)
+                .expect("validated: noise is finite and >= 0"),
             quantum_rad: std::f64::consts::TAU / (1u64 << p.encoder_bits) as f64,
             started: false,
         };
@@ -163,7 +171,11 @@ impl VirtualSubject {
 
     /// Where the arm rests without FES: SEA torque balances gravity.
     fn rest_angle(&self) -> f64 {
-        let (k, g, m) = (self.p.sea_stiffness_nm_per_rad, self.p.gravity_nm, self.p.motor_angle_rad);
+        let (k, g, m) = (
+            self.p.sea_stiffness_nm_per_rad,
+            self.p.gravity_nm,
+            self.p.motor_angle_rad,
+        );
         let mut th = m;
         for _ in 0..50 {
             th -= (k * (m - th) - g * th.sin()) / (-k - g * th.cos());
@@ -188,7 +200,8 @@ impl VirtualSubject {
             let tau_f = self.muscle.force_n() * p.moment_arm_m;
             let tau_a = p.sea_stiffness_nm_per_rad * (p.motor_angle_rad - self.arm.theta);
             let tau_g = p.gravity_nm * self.arm.theta.sin();
-            let acc = (tau_f + tau_a - tau_g - p.damping_nms_per_rad * self.arm.omega) / p.inertia_kgm2;
+            let acc =
+                (tau_f + tau_a - tau_g - p.damping_nms_per_rad * self.arm.omega) / p.inertia_kgm2;
             self.arm.omega += SUBSTEP_S * acc;
             self.arm.theta += SUBSTEP_S * self.arm.omega;
         }
@@ -212,7 +225,11 @@ impl Device for VirtualSubject {
         self.started = true;
         let elbow_rad = self.encoder(self.arm.theta);
         let sea_deflection_rad = self.encoder(self.p.motor_angle_rad - self.arm.theta);
-        Ok(Reading { elbow_rad, sea_deflection_rad, tau_fes_true_nm: self.fes_torque_nm() })
+        Ok(Reading {
+            elbow_rad,
+            sea_deflection_rad,
+            tau_fes_true_nm: self.fes_torque_nm(),
+        })
     }
 
     fn apply(&mut self, drive: Drive) -> Result<(), DeviceError> {
@@ -228,8 +245,18 @@ mod tests {
 
     /// Force after `seconds` of constant stimulation from rest (N).
     fn force_after(pw_us: f64, seconds: f64) -> f64 {
-        let mut s = VirtualSubject::new(&Subject { fatigue_factor: 1.0, ..Subject::default() }, 1);
-        s.apply(Drive { pw_us, motor_nm: 0.0 }).unwrap();
+        let mut s = VirtualSubject::new(
+            &Subject {
+                fatigue_factor: 1.0,
+                ..Subject::default()
+            },
+            1,
+        );
+        s.apply(Drive {
+            pw_us,
+            motor_nm: 0.0,
+        })
+        .unwrap();
         for _ in 0..(seconds / TICK_S) as usize {
             s.advance_tick();
         }
@@ -241,9 +268,17 @@ mod tests {
         // DESIGN.md's check of Ding 2007 (1.5 s at 50 Hz): ~60 N at 160 us, ~130 N at 200,
         // ~250 N at 300, ~370 N at 500, nothing below the 131 us threshold.
         assert!(force_after(120.0, 1.5) < 1e-9);
-        for (pw, expected) in [(160.0, 60.0), (200.0, 130.0), (300.0, 250.0), (500.0, 370.0)] {
+        for (pw, expected) in [
+            (160.0, 60.0),
+            (200.0, 130.0),
+            (300.0, 250.0),
+            (500.0, 370.0),
+        ] {
             let f = force_after(pw, 1.5);
-            assert!((f - expected).abs() < 0.15 * expected, "{pw} us: {f:.1} N, expected about {expected} N");
+            assert!(
+                (f - expected).abs() < 0.15 * expected,
+                "{pw} us: {f:.1} N, expected about {expected} N"
+            );
         }
     }
 
@@ -251,21 +286,37 @@ mod tests {
     fn torque_is_in_the_elbow_range_and_z_measures_it() {
         let mut s = VirtualSubject::new(&Subject::default(), 3);
         let arm = ArmModel::from_config(&Subject::default());
-        s.apply(Drive { pw_us: 300.0, motor_nm: 0.0 }).unwrap();
+        s.apply(Drive {
+            pw_us: 300.0,
+            motor_nm: 0.0,
+        })
+        .unwrap();
         let mut last = None;
         for _ in 0..200 {
             last = Some(s.read().unwrap());
         }
         let r = last.unwrap();
-        assert!((2.0..4.0).contains(&r.tau_fes_true_nm), "torque {} N.m", r.tau_fes_true_nm);
+        assert!(
+            (2.0..4.0).contains(&r.tau_fes_true_nm),
+            "torque {} N.m",
+            r.tau_fes_true_nm
+        );
         let z = arm.torques(&r).z_nm;
-        assert!((z - r.tau_fes_true_nm).abs() < 0.15, "z {z} vs true {}", r.tau_fes_true_nm);
+        assert!(
+            (z - r.tau_fes_true_nm).abs() < 0.15,
+            "z {z} vs true {}",
+            r.tau_fes_true_nm
+        );
     }
 
     /// Peak torque of a 3.6 s stimulation at 300 us.
     fn stimulate(s: &mut VirtualSubject, on_ticks: usize, off_ticks: usize) -> f64 {
         let mut peak: f64 = 0.0;
-        s.apply(Drive { pw_us: 300.0, motor_nm: 0.0 }).unwrap();
+        s.apply(Drive {
+            pw_us: 300.0,
+            motor_nm: 0.0,
+        })
+        .unwrap();
         for _ in 0..on_ticks {
             s.advance_tick();
             peak = peak.max(s.fes_torque_nm());
@@ -279,24 +330,42 @@ mod tests {
 
     #[test]
     fn the_subject_fatigues_under_stimulation_and_recovers_at_rest() {
-        let mut s = VirtualSubject::new(&Subject { fatigue_factor: 15.0, ..Subject::default() }, 1);
+        let mut s = VirtualSubject::new(
+            &Subject {
+                fatigue_factor: 15.0,
+                ..Subject::default()
+            },
+            1,
+        );
         let first = stimulate(&mut s, 360, 300);
         let mut later = first;
         for _ in 0..15 {
             later = stimulate(&mut s, 360, 300);
         }
-        assert!(later < 0.8 * first, "no fatigue: first peak {first:.2}, later {later:.2} N.m");
+        assert!(
+            later < 0.8 * first,
+            "no fatigue: first peak {first:.2}, later {later:.2} N.m"
+        );
         let a_fatigued = s.muscle().a();
         stimulate(&mut s, 0, 30_000); // 5 minutes of rest
         let recovered = stimulate(&mut s, 360, 0);
         assert!(s.muscle().a() > a_fatigued);
-        assert!(recovered > later + 0.5 * (first - later), "no recovery: {later:.2} -> {recovered:.2} N.m (fresh {first:.2})");
+        assert!(
+            recovered > later + 0.5 * (first - later),
+            "no recovery: {later:.2} -> {recovered:.2} N.m (fresh {first:.2})"
+        );
     }
 
     #[test]
     fn stronger_fatigue_factor_fatigues_more() {
         let run = |f: f64| {
-            let mut s = VirtualSubject::new(&Subject { fatigue_factor: f, ..Subject::default() }, 1);
+            let mut s = VirtualSubject::new(
+                &Subject {
+                    fatigue_factor: f,
+                    ..Subject::default()
+                },
+                1,
+            );
             let first = stimulate(&mut s, 360, 300);
             let mut last = first;
             for _ in 0..10 {
@@ -305,14 +374,19 @@ mod tests {
             last / first
         };
         let (mild, strong) = (run(1.0), run(15.0));
-        assert!(strong < mild - 0.1, "mild kept {mild:.2}, strong kept {strong:.2}");
+        assert!(
+            strong < mild - 0.1,
+            "mild kept {mild:.2}, strong kept {strong:.2}"
+        );
     }
 
     #[test]
     fn readings_are_quantised_and_repeatable_from_the_seed() {
         let read_all = |seed| {
             let mut s = VirtualSubject::new(&Subject::default(), seed);
-            (0..50).map(|_| s.read().unwrap().elbow_rad).collect::<Vec<_>>()
+            (0..50)
+                .map(|_| s.read().unwrap().elbow_rad)
+                .collect::<Vec<_>>()
         };
         let a = read_all(7);
         assert_eq!(a, read_all(7));

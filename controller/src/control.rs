@@ -68,8 +68,15 @@ mod tests {
         let p = Protocol::new(&ProtocolConfig::default());
         let k = p.stimulation_start(0, 0) + 100;
         let mut c = Controller::new(Plan::Protocol(p.clone()));
-        let s = Sample { seq: k, t_sample_ns: 42, ..Sample::default() };
-        let e = Estimate { seq: k, ..Estimate::default() };
+        let s = Sample {
+            seq: k,
+            t_sample_ns: 42,
+            ..Sample::default()
+        };
+        let e = Estimate {
+            seq: k,
+            ..Estimate::default()
+        };
         let cmd = c.step(&s, Some(&e));
         assert_eq!((cmd.seq, cmd.t_sample_ns), (k, 42));
         assert_eq!(cmd.pw_us, p.at(k).pw_us);
@@ -83,7 +90,10 @@ mod tests {
     #[test]
     fn idle_never_stimulates() {
         let mut c = Controller::new(Plan::Idle);
-        let s = Sample { seq: 500, ..Sample::default() };
+        let s = Sample {
+            seq: 500,
+            ..Sample::default()
+        };
         assert_eq!(c.step(&s, Some(&Estimate::default())).pw_us, 0.0);
     }
 }

@@ -3,13 +3,12 @@
 
 use std::time::Duration;
 
-use iceoryx2::prelude::*;
 use tracing::{info, warn};
 
 use fes_controller::control::{Controller, Plan};
 use fes_shared::clock::monotonic_ns;
 use fes_shared::config::Config;
-use fes_shared::ipc::Ipc;
+use fes_shared::ipc::{Ipc, wait_any};
 use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Command, Estimate, Process, Sample};
 use fes_shared::rt::RtReport;
@@ -26,35 +25,27 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
     let commands = ipc.publisher::<Command>()?;
     let mut status = StatusReporter::new(&ipc, Process::Controller, rt)?;
 
-    let waitset = WaitSetBuilder::new()
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| anyhow::anyhow!("create waitset: {e:?}"))?;
-    let listeners = [samples.listener(), estimates.listener()];
-    let _guards = listeners
-        .iter()
-        .flatten()
-        .map(|l| waitset.attach_notification(*l))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| anyhow::anyhow!("attach to waitset: {e:?}"))?;
-
     let mut controller = Controller::new(plan);
-    let estimate_wait_ns = (cfg.device.wall_tick_ns() as f64 * cfg.controller.estimate_wait_fraction) as u64;
+    let estimate_wait_ns =
+        (cfg.device.wall_tick_ns() as f64 * cfg.controller.estimate_wait_fraction) as u64;
     let mut latency = Latency::new();
     let mut counters = Counters::default();
     let mut pending: Option<Sample> = None;
     let mut late_estimates = 0u64;
     status.ready(&counters, &latency)?;
-    info!("answering samples; estimate wait {:.2} ms", estimate_wait_ns as f64 / 1e6);
+    info!(
+        "answering samples; estimate wait {:.2} ms",
+        estimate_wait_ns as f64 / 1e6
+    );
 
     while !shutdown.requested() {
         let timeout = match &pending {
-            Some(s) => Duration::from_nanos((s.t_sample_ns + estimate_wait_ns).saturating_sub(monotonic_ns())),
+            Some(s) => Duration::from_nanos(
+                (s.t_sample_ns + estimate_wait_ns).saturating_sub(monotonic_ns()),
+            ),
             None => IDLE_WAIT,
         };
-        waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            .map_err(|e| anyhow::anyhow!("wait: {e:?}"))?;
+        wait_any(&[samples.listener(), estimates.listener()], timeout)?;
         let woke = monotonic_ns();
         samples.clear_wakeups();
         estimates.clear_wakeups();
@@ -62,13 +53,29 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
         while let Some(s) = samples.try_recv()? {
             if let Some(old) = pending.replace(s) {
                 // A newer sample overtook one that never got its estimate: answer it without.
-                publish(&commands, &mut controller, &old, None, &mut latency, &mut counters, woke)?;
+                publish(
+                    &commands,
+                    &mut controller,
+                    &old,
+                    None,
+                    &mut latency,
+                    &mut counters,
+                    woke,
+                )?;
             }
         }
         while let Some(e) = estimates.try_recv()? {
             match pending {
                 Some(s) if s.seq == e.seq => {
-                    publish(&commands, &mut controller, &s, Some(&e), &mut latency, &mut counters, woke)?;
+                    publish(
+                        &commands,
+                        &mut controller,
+                        &s,
+                        Some(&e),
+                        &mut latency,
+                        &mut counters,
+                        woke,
+                    )?;
                     pending = None;
                 }
                 _ => late_estimates += 1,
@@ -78,16 +85,30 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
             && monotonic_ns() >= s.t_sample_ns + estimate_wait_ns
         {
             if counters.dropped == 0 {
-                warn!("estimate for tick {} late; commanding FES 0 (counted from now on)", s.seq);
+                warn!(
+                    "estimate for tick {} late; commanding FES 0 (counted from now on)",
+                    s.seq
+                );
             }
             counters.dropped += 1;
-            publish(&commands, &mut controller, &s, None, &mut latency, &mut counters, woke)?;
+            publish(
+                &commands,
+                &mut controller,
+                &s,
+                None,
+                &mut latency,
+                &mut counters,
+                woke,
+            )?;
             pending = None;
         }
         status.tick(monotonic_ns(), &counters, &latency)?;
     }
 
-    info!("{} commands, {} without estimate, {} estimates too late", counters.ticks, counters.dropped, late_estimates);
+    info!(
+        "{} commands, {} without estimate, {} estimates too late",
+        counters.ticks, counters.dropped, late_estimates
+    );
     for line in latency.report() {
         info!("latency {line}");
     }

@@ -69,18 +69,30 @@ impl Protocol {
 
     /// Tick at which stimulation `i` of cycle `cycle` begins.
     pub fn stimulation_start(&self, cycle: u64, i: usize) -> u64 {
-        self.lead_in_ticks + cycle * self.cycle_ticks() + i as u64 * (self.stimulation_ticks() + self.rest_ticks)
+        self.lead_in_ticks
+            + cycle * self.cycle_ticks()
+            + i as u64 * (self.stimulation_ticks() + self.rest_ticks)
     }
 
     /// The protocol at tick `seq`.
     pub fn at(&self, seq: u64) -> Phase {
-        let rest = |cycle| Phase { pw_us: 0.0, cycle, stimulation: None, done: false };
+        let rest = |cycle| Phase {
+            pw_us: 0.0,
+            cycle,
+            stimulation: None,
+            done: false,
+        };
         let Some(t) = seq.checked_sub(self.lead_in_ticks) else {
             return rest(0);
         };
         let cycle = t / self.cycle_ticks();
         if self.cycles > 0 && cycle >= self.cycles {
-            return Phase { pw_us: 0.0, cycle, stimulation: None, done: true };
+            return Phase {
+                pw_us: 0.0,
+                cycle,
+                stimulation: None,
+                done: true,
+            };
         }
         let mut within = t % self.cycle_ticks();
         for (i, &peak) in self.peaks_us.iter().enumerate() {
@@ -92,10 +104,19 @@ impl Protocol {
                     let down = step - self.up_steps + 1; // 1..down_steps-1
                     peak * (self.down_steps - down) as f64 / self.down_steps as f64
                 };
-                return Phase { pw_us: pw, cycle, stimulation: Some(i), done: false };
+                return Phase {
+                    pw_us: pw,
+                    cycle,
+                    stimulation: Some(i),
+                    done: false,
+                };
             }
             within -= self.stimulation_ticks();
-            let gap = if i + 1 == self.peaks_us.len() { self.cycle_rest_ticks } else { self.rest_ticks };
+            let gap = if i + 1 == self.peaks_us.len() {
+                self.cycle_rest_ticks
+            } else {
+                self.rest_ticks
+            };
             if within < gap {
                 return rest(cycle);
             }
@@ -110,7 +131,12 @@ mod tests {
     use super::*;
 
     fn paper() -> Protocol {
-        Protocol::new(&ProtocolConfig { peaks_us: vec![160.0, 300.0], lead_in_s: 2.0, cycles: 2, ..ProtocolConfig::default() })
+        Protocol::new(&ProtocolConfig {
+            peaks_us: vec![160.0, 300.0],
+            lead_in_s: 2.0,
+            cycles: 2,
+            ..ProtocolConfig::default()
+        })
     }
 
     /// Distinct pulse-width levels of stimulation `i` in cycle 0, with how long each lasts (ticks).
@@ -133,7 +159,10 @@ mod tests {
         let l = levels(&p, 1);
         // 20 up, 4 non-zero down, then the reset to 0 (the fifth down step).
         assert_eq!(l.len(), 25);
-        assert!(l[..24].iter().all(|&(_, n)| n == 15), "every step lasts 150 ms = 15 ticks");
+        assert!(
+            l[..24].iter().all(|&(_, n)| n == 15),
+            "every step lasts 150 ms = 15 ticks"
+        );
         for (i, &(pw, _)) in l[..20].iter().enumerate() {
             assert!((pw - 300.0 * (i + 1) as f64 / 20.0).abs() < 1e-9);
         }
@@ -147,12 +176,24 @@ mod tests {
     fn rests_10_s_between_stimulations_and_20_s_between_cycles() {
         let p = paper();
         let end0 = p.stimulation_start(0, 0) + p.stimulation_ticks();
-        assert_eq!(p.stimulation_start(0, 1) - end0, 1000, "10 s after a stimulation");
+        assert_eq!(
+            p.stimulation_start(0, 1) - end0,
+            1000,
+            "10 s after a stimulation"
+        );
         let end_cycle = p.stimulation_start(0, 1) + p.stimulation_ticks();
-        assert_eq!(p.stimulation_start(1, 0) - end_cycle, 2000, "20 s at the end of a cycle");
+        assert_eq!(
+            p.stimulation_start(1, 0) - end_cycle,
+            2000,
+            "20 s at the end of a cycle"
+        );
         assert!((end0..p.stimulation_start(0, 1)).all(|k| p.at(k).pw_us == 0.0));
         assert_eq!(p.at(p.stimulation_start(1, 0)).cycle, 1);
-        assert_eq!(p.at(p.stimulation_start(1, 0)).pw_us, 8.0, "the next cycle repeats the pattern");
+        assert_eq!(
+            p.at(p.stimulation_start(1, 0)).pw_us,
+            8.0,
+            "the next cycle repeats the pattern"
+        );
     }
 
     #[test]
@@ -169,6 +210,10 @@ mod tests {
     fn default_cycle_calibrates_within_a_one_minute_demo() {
         let p = Protocol::new(&ProtocolConfig::default());
         let last_end = p.stimulation_start(0, 3) + p.stimulation_ticks();
-        assert!(last_end as f64 * TICK_S < 50.0, "calibration data complete at {} s", last_end as f64 * TICK_S);
+        assert!(
+            last_end as f64 * TICK_S < 50.0,
+            "calibration data complete at {} s",
+            last_end as f64 * TICK_S
+        );
     }
 }

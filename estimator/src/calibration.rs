@@ -50,7 +50,10 @@ impl Calibrator {
         if on && z_nm.is_finite() && pw_us.is_finite() {
             self.first_seq.get_or_insert(seq);
             self.last_seq = seq;
-            self.points.push(Point { pw_us, tau_nm: z_nm });
+            self.points.push(Point {
+                pw_us,
+                tau_nm: z_nm,
+            });
         }
         let ended = self.stimulating && !on;
         self.stimulating = on;

@@ -62,8 +62,15 @@ mod tests {
 
     #[test]
     fn static_estimate_is_eq1_at_the_sample_pulse_width() {
-        let m = StaticModel { x: [3.0, 0.03, 0.0, 220.0] };
-        let s = Sample { seq: 5, t_sample_ns: 77, pw_us: 220.0, ..Sample::default() };
+        let m = StaticModel {
+            x: [3.0, 0.03, 0.0, 220.0],
+        };
+        let s = Sample {
+            seq: 5,
+            t_sample_ns: 77,
+            pw_us: 220.0,
+            ..Sample::default()
+        };
         let e = m.estimate(&s);
         assert_eq!((e.seq, e.t_sample_ns), (5, 77));
         assert!((e.tau_model_nm - 1.5).abs() < 1e-12);

@@ -34,7 +34,9 @@ pub enum FitError {
 }
 
 fn sse(x: &Params, pts: &[Point]) -> f64 {
-    pts.iter().map(|p| (p.tau_nm - model::torque(x, p.pw_us)).powi(2)).sum()
+    pts.iter()
+        .map(|p| (p.tau_nm - model::torque(x, p.pw_us)).powi(2))
+        .sum()
 }
 
 /// Levenberg-Marquardt from one start; returns the parameters and their squared error.
@@ -93,21 +95,40 @@ fn outer(j: DVec4) -> DMat4 {
 pub fn fit_logistic(pts: &[Point]) -> Result<Fit, FitError> {
     const NEED: usize = 5;
     if pts.len() < NEED {
-        return Err(FitError::TooFewPoints { got: pts.len(), need: NEED });
+        return Err(FitError::TooFewPoints {
+            got: pts.len(),
+            need: NEED,
+        });
     }
-    if let Some(index) = pts.iter().position(|p| !(p.pw_us.is_finite() && p.tau_nm.is_finite())) {
+    if let Some(index) = pts
+        .iter()
+        .position(|p| !(p.pw_us.is_finite() && p.tau_nm.is_finite()))
+    {
         return Err(FitError::NonFinite { index });
     }
-    let (pw_lo, pw_hi) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.pw_us), hi.max(p.pw_us)));
+    let (pw_lo, pw_hi) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.pw_us), hi.max(p.pw_us))
+        });
     if pw_hi - pw_lo <= 0.0 {
         return Err(FitError::NoSpread);
     }
-    let (z_lo, z_hi) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.tau_nm), hi.max(p.tau_nm)));
+    let (z_lo, z_hi) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            (lo.min(p.tau_nm), hi.max(p.tau_nm))
+        });
     let span = pw_hi - pw_lo;
     let mut best: Option<(Params, f64)> = None;
     for d_frac in [0.3, 0.5, 0.7, 0.9] {
         for width in [0.1, 0.25, 0.5] {
-            let start = [(z_hi - z_lo).max(1e-3), 4.0 / (width * span), z_lo, pw_lo + d_frac * span];
+            let start = [
+                (z_hi - z_lo).max(1e-3),
+                4.0 / (width * span),
+                z_lo,
+                pw_lo + d_frac * span,
+            ];
             let (x, cost) = levenberg_marquardt(start, pts);
             let increasing = x[0] > 0.0 && x[1] > 0.0 && x.iter().all(|v| v.is_finite());
             if increasing && best.is_none_or(|(_, c)| cost < c) {
@@ -118,7 +139,12 @@ pub fn fit_logistic(pts: &[Point]) -> Result<Fit, FitError> {
     let (x, cost) = best.ok_or(FitError::NoIncreasingFit)?;
     let pw: Vec<f64> = pts.iter().map(|p| p.pw_us).collect();
     let tau: Vec<f64> = pts.iter().map(|p| p.tau_nm).collect();
-    Ok(Fit { x, rmse_nm: (cost / pts.len() as f64).sqrt(), spearman_r: spearman(&pw, &tau), n_points: pts.len() })
+    Ok(Fit {
+        x,
+        rmse_nm: (cost / pts.len() as f64).sqrt(),
+        spearman_r: spearman(&pw, &tau),
+        n_points: pts.len(),
+    })
 }
 
 /// Ranks with ties given their average rank (1-based).
@@ -172,7 +198,10 @@ mod tests {
             for step in 1..=20 {
                 for _ in 0..15 {
                     let pw = peak * step as f64 / 20.0;
-                    pts.push(Point { pw_us: pw, tau_nm: model::torque(x, pw) + n.sample(&mut rng) });
+                    pts.push(Point {
+                        pw_us: pw,
+                        tau_nm: model::torque(x, pw) + n.sample(&mut rng),
+                    });
                 }
             }
         }
@@ -185,9 +214,18 @@ mod tests {
         let fit = fit_logistic(&synthetic(&truth, 0.1, 1)).unwrap();
         let tol = [0.15, 0.004, 0.05, 4.0];
         for i in 0..4 {
-            assert!((fit.x[i] - truth[i]).abs() < tol[i], "param {i}: {} vs {}", fit.x[i], truth[i]);
+            assert!(
+                (fit.x[i] - truth[i]).abs() < tol[i],
+                "param {i}: {} vs {}",
+                fit.x[i],
+                truth[i]
+            );
         }
-        assert!((fit.rmse_nm - 0.1).abs() < 0.02, "rmse {} should be the noise level", fit.rmse_nm);
+        assert!(
+            (fit.rmse_nm - 0.1).abs() < 0.02,
+            "rmse {} should be the noise level",
+            fit.rmse_nm
+        );
         // Below threshold the torque is flat noise, so ranks there are random: R well below 1.
         assert!(fit.spearman_r > 0.7, "spearman {}", fit.spearman_r);
     }
@@ -201,8 +239,14 @@ mod tests {
 
     #[test]
     fn bad_inputs_are_refused_with_a_reason() {
-        let p = |pw, tau| Point { pw_us: pw, tau_nm: tau };
-        assert_eq!(fit_logistic(&[p(1.0, 0.0); 3]), Err(FitError::TooFewPoints { got: 3, need: 5 }));
+        let p = |pw, tau| Point {
+            pw_us: pw,
+            tau_nm: tau,
+        };
+        assert_eq!(
+            fit_logistic(&[p(1.0, 0.0); 3]),
+            Err(FitError::TooFewPoints { got: 3, need: 5 })
+        );
         assert_eq!(fit_logistic(&[p(100.0, 1.0); 10]), Err(FitError::NoSpread));
         let mut pts = synthetic(&[3.0, 0.03, 0.0, 220.0], 0.05, 3);
         pts[7].tau_nm = f64::NAN;

@@ -16,7 +16,7 @@ use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Calibration, Estimate, Process, Sample};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
-use fes_shared::status::{Counters, StatusReporter};
+use fes_shared::status::{Counters, STATUS_PERIOD_NS, StatusReporter};
 
 /// Longest sleep between checks of the shutdown flag and the status timer.
 const IDLE_WAIT: Duration = Duration::from_millis(100);
@@ -66,8 +66,12 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     let mut latency = Latency::new();
     let mut counters = Counters::default();
     let mut expected_seq: Option<u64> = None;
+    let mut next_connection_update = 0;
     status.ready(&counters, &latency)?;
-    info!("waiting for samples; calibrating after {} stimulations", p.peaks_us.len());
+    info!(
+        "waiting for samples; calibrating after {} stimulations",
+        p.peaks_us.len()
+    );
 
     while !shutdown.requested() {
         samples.wait(IDLE_WAIT)?;
@@ -85,7 +89,10 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
                 None => uncalibrated(&sample),
             };
             let t_pub = estimates.publish(estimate)?;
-            latency.record(Hop::SampleToEstimate, t_pub.saturating_sub(sample.t_sample_ns));
+            latency.record(
+                Hop::SampleToEstimate,
+                t_pub.saturating_sub(sample.t_sample_ns),
+            );
             latency.record(Hop::Compute, t_pub - woke);
             counters.ticks += 1;
             counters.seq = sample.seq;
@@ -96,9 +103,15 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
                 && let Some(cycle) = calibrator.step(sample.seq, sample.pw_us, sample.z_nm)
             {
                 if cycle.points.len() < min_points {
-                    warn!("calibration cycle has {} points (< {min_points}); waiting for the next cycle", cycle.points.len());
+                    warn!(
+                        "calibration cycle has {} points (< {min_points}); waiting for the next cycle",
+                        cycle.points.len()
+                    );
                 } else {
-                    fitter.jobs.send(cycle).map_err(|_| anyhow::anyhow!("fitter thread is gone"))?;
+                    fitter
+                        .jobs
+                        .send(cycle)
+                        .map_err(|_| anyhow::anyhow!("fitter thread is gone"))?;
                     fit_pending = true;
                 }
             }
@@ -130,12 +143,19 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
                 Err(e) => warn!("calibration failed ({e}); retrying on the next cycle"),
             }
         }
-        // Late joiners (the launcher, a restarted controller) get the calibration from history.
-        calibrations.update_connections()?;
-        status.tick(monotonic_ns(), &counters, &latency)?;
+        let now = monotonic_ns();
+        if now >= next_connection_update {
+            // Late joiners (the launcher, a restarted controller) get the calibration from history.
+            calibrations.update_connections()?;
+            next_connection_update = now + STATUS_PERIOD_NS;
+        }
+        status.tick(now, &counters, &latency)?;
     }
 
-    info!("{} estimates, {} samples missed", counters.ticks, counters.dropped);
+    info!(
+        "{} estimates, {} samples missed",
+        counters.ticks, counters.dropped
+    );
     for line in latency.report() {
         info!("latency {line}");
     }

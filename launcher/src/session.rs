@@ -19,9 +19,19 @@ use crate::summary::Summary;
 use crate::supervisor::{Managed, READY_TIMEOUT, binary};
 
 /// Start order: every consumer is listening before its producer starts.
-const START_ORDER: [Process; 4] = [Process::Recorder, Process::Estimator, Process::Controller, Process::Acquisition];
+const START_ORDER: [Process; 4] = [
+    Process::Recorder,
+    Process::Estimator,
+    Process::Controller,
+    Process::Acquisition,
+];
 /// Stop order: acquisition first, so stimulation is off before anything else stops.
-const STOP_ORDER: [Process; 4] = [Process::Acquisition, Process::Controller, Process::Estimator, Process::Recorder];
+const STOP_ORDER: [Process; 4] = [
+    Process::Acquisition,
+    Process::Controller,
+    Process::Estimator,
+    Process::Recorder,
+];
 const PROGRESS_PERIOD: Duration = Duration::from_secs(10);
 
 /// What the launcher hears on the status and calibration topics.
@@ -46,13 +56,17 @@ impl Monitor {
     }
 
     fn ready(&self, p: Process) -> bool {
-        self.latest.get(&p).is_some_and(|s| s.flags & status_flags::READY != 0)
+        self.latest
+            .get(&p)
+            .is_some_and(|s| s.flags & status_flags::READY != 0)
     }
 }
 
 /// UTC date and time as `YYYYmmdd-HHMMSS`, for file names.
 fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()) as i64;
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs()) as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     // Howard Hinnant's civil_from_days.
     let z = days + 719_468;
@@ -64,7 +78,12 @@ fn utc_stamp() -> String {
     let d = doy - (153 * mp + 2) / 5 + 1;
     let m = if mp < 10 { mp + 3 } else { mp - 9 };
     let y = yoe + era * 400 + i64::from(m <= 2);
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem / 60 % 60, rem % 60)
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
 }
 
 /// Refuses a namespace in which live processes already run (another session would mix with
@@ -80,27 +99,64 @@ fn check_namespace_free(ns: &str) -> anyhow::Result<()> {
     })
     .map_err(|e| anyhow::anyhow!("list iceoryx2 nodes: {e:?}"))?;
     if alive > 0 {
-        bail!("namespace '{ns}' is in use by {alive} running process(es); stop that session or pass --namespace");
+        bail!(
+            "namespace '{ns}' is in use by {alive} running process(es); stop that session or pass --namespace"
+        );
     }
     Ok(())
+}
+
+/// iceoryx2 removes a namespace's services with their last user, but leaves its small
+/// `*global_mgmt` segment in /dev/shm. Once no node of the namespace remains, remove it too, so a
+/// session leaves nothing behind.
+fn remove_namespace_leftovers(ns: &str) {
+    let Ok(cfg) = iceoryx_config(ns) else { return };
+    let mut nodes = 0;
+    let listed = Node::<ipc::Service>::list(&cfg, |_| {
+        nodes += 1;
+        CallbackProgression::Continue
+    });
+    if listed.is_err() || nodes > 0 {
+        return;
+    }
+    let prefix = fes_shared::ipc::file_prefix(ns);
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(&prefix) && name.ends_with("global_mgmt") {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }
 
 fn bin_dir(args: &Args) -> anyhow::Result<PathBuf> {
     let dir = match &args.bin_dir {
         Some(d) => d.clone(),
-        None => std::env::current_exe()?.parent().context("launcher has no directory")?.to_path_buf(),
+        None => std::env::current_exe()?
+            .parent()
+            .context("launcher has no directory")?
+            .to_path_buf(),
     };
     for p in START_ORDER {
         let bin = binary(&dir, p);
         if !bin.is_file() {
-            bail!("{} is missing: build with `cargo build --release --workspace` (launch.sh does)", bin.display());
+            bail!(
+                "{} is missing: build with `cargo build --release --workspace` (launch.sh does)",
+                bin.display()
+            );
         }
     }
     Ok(dir)
 }
 
 /// Waits until `p` reports ready; Err with the reason otherwise.
-fn wait_ready(monitor: &mut Monitor, child: &mut Managed, shutdown: &Shutdown) -> anyhow::Result<()> {
+fn wait_ready(
+    monitor: &mut Monitor,
+    child: &mut Managed,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
     let start = Instant::now();
     loop {
         monitor.drain();
@@ -114,16 +170,26 @@ fn wait_ready(monitor: &mut Monitor, child: &mut Managed, shutdown: &Shutdown) -
             bail!("interrupted during start-up");
         }
         if start.elapsed() > READY_TIMEOUT {
-            bail!("{} did not report ready within {} s", child.process.name(), READY_TIMEOUT.as_secs());
+            bail!(
+                "{} did not report ready within {} s",
+                child.process.name(),
+                READY_TIMEOUT.as_secs()
+            );
         }
         std::thread::sleep(Duration::from_millis(5));
     }
 }
 
 fn progress(monitor: &Monitor, elapsed: Duration) {
-    let Some(acq) = monitor.latest.get(&Process::Acquisition) else { return };
+    let Some(acq) = monitor.latest.get(&Process::Acquisition) else {
+        return;
+    };
     let e2e = Percentiles::from_status(acq, Hop::EndToEnd);
-    let cal = if monitor.calibration.is_some() { "calibrated" } else { "calibrating" };
+    let cal = if monitor.calibration.is_some() {
+        "calibrated"
+    } else {
+        "calibrating"
+    };
     info!(
         "t={:.0}s ticks={} misses={} e2e p99={:.0}us max={:.0}us trips={} {cal}",
         elapsed.as_secs_f64(),
@@ -172,7 +238,11 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         "--log-level".into(),
         args.log_level.clone(),
     ];
-    info!("session {session_id}: config {}, recording {}", args.config.display(), recording.display());
+    info!(
+        "session {session_id}: config {}, recording {}",
+        args.config.display(),
+        recording.display()
+    );
 
     let mut children: Vec<Managed> = Vec::new();
     let mut failure: Option<String> = None;
@@ -195,10 +265,13 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     let start = Instant::now();
     let mut next_progress = start + PROGRESS_PERIOD;
     if failure.is_none() {
-        info!("all processes ready; running {}", match args.duration {
-            Some(d) => format!("for {d} s"),
-            None => "until Ctrl-C".to_string(),
-        });
+        info!(
+            "all processes ready; running {}",
+            match args.duration {
+                Some(d) => format!("for {d} s"),
+                None => "until Ctrl-C".to_string(),
+            }
+        );
     }
     while failure.is_none() {
         std::thread::sleep(Duration::from_millis(20));
@@ -207,10 +280,16 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
             info!("stop requested");
             break;
         }
-        if args.duration.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+        if args
+            .duration
+            .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
             break;
         }
-        if let Some(c) = children.iter_mut().find_map(|c| c.poll().map(|st| (c.process, st))) {
+        if let Some(c) = children
+            .iter_mut()
+            .find_map(|c| c.poll().map(|st| (c.process, st)))
+        {
             failure = Some(format!("{} exited unexpectedly ({})", c.0.name(), c.1));
             break;
         }
@@ -228,15 +307,29 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         if let Some(child) = children.iter_mut().find(|c| c.process == p) {
             let st = child.stop(|| monitor.drain());
             if child.killed {
-                warn!("{} did not stop within the timeout and was killed", p.name());
+                warn!(
+                    "{} did not stop within the timeout and was killed",
+                    p.name()
+                );
             } else if !st.success() {
                 warn!("{} exited with {st}", p.name());
             }
         }
     }
     monitor.drain();
+    let summary = Summary::new(
+        &cfg,
+        &session_id,
+        wall,
+        &monitor,
+        &children,
+        &recording,
+        failure.as_deref(),
+    );
+    drop(monitor);
+    drop(ipc);
+    remove_namespace_leftovers(&ns);
 
-    let summary = Summary::new(&cfg, &session_id, wall, &monitor, &children, &recording, failure.as_deref());
     let text = summary.render();
     println!("{text}");
     let summary_path = args.out.join(format!("{session_id}.summary.txt"));
@@ -248,5 +341,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
 
 /// Size of a file in MiB, if it exists.
 pub fn size_mib(path: &Path) -> Option<f64> {
-    std::fs::metadata(path).ok().map(|m| m.len() as f64 / (1024.0 * 1024.0))
+    std::fs::metadata(path)
+        .ok()
+        .map(|m| m.len() as f64 / (1024.0 * 1024.0))
 }

@@ -44,7 +44,12 @@ impl Summary {
                 };
                 let clean = child.is_some_and(Managed::clean);
                 let st = monitor.latest.get(&p).copied();
-                (p, st, exit, clean && st.is_some_and(|s| s.flags & status_flags::FINAL != 0))
+                (
+                    p,
+                    st,
+                    exit,
+                    clean && st.is_some_and(|s| s.flags & status_flags::FINAL != 0),
+                )
             })
             .collect();
         Self {
@@ -65,7 +70,10 @@ impl Summary {
     }
 
     fn status(&self, p: Process) -> Option<&Status> {
-        self.finals.iter().find(|f| f.0 == p).and_then(|f| f.1.as_ref())
+        self.finals
+            .iter()
+            .find(|f| f.0 == p)
+            .and_then(|f| f.1.as_ref())
     }
 
     pub fn render(&self) -> String {
@@ -81,23 +89,51 @@ impl Summary {
                     self.wall.as_secs_f64(),
                     self.time_scale
                 );
-                let _ = writeln!(s, "deadline misses  {} (command k not at acquisition before tick k+1)", acq.deadline_misses);
-                let _ = writeln!(s, "late wake-ups    {} (ticks at which the OS woke acquisition over half a period late)", acq.late_wakeups);
+                let _ = writeln!(
+                    s,
+                    "deadline misses  {} (command k not at acquisition before tick k+1)",
+                    acq.deadline_misses
+                );
+                let _ = writeln!(
+                    s,
+                    "late wake-ups    {} (ticks at which the OS woke acquisition over half a period late)",
+                    acq.late_wakeups
+                );
                 let _ = writeln!(s, "interlock trips  {}", acq.interlock_trips);
-                let _ = writeln!(s, "end-to-end       {}", Percentiles::from_status(acq, Hop::EndToEnd));
-                let _ = writeln!(s, "tick jitter      {}", Percentiles::from_status(acq, Hop::TickJitter));
+                let _ = writeln!(
+                    s,
+                    "end-to-end       {}",
+                    Percentiles::from_status(acq, Hop::EndToEnd)
+                );
+                let _ = writeln!(
+                    s,
+                    "tick jitter      {}",
+                    Percentiles::from_status(acq, Hop::TickJitter)
+                );
             }
             None => {
                 let _ = writeln!(s, "acquisition      no status received");
             }
         }
         if let Some(est) = self.status(Process::Estimator) {
-            let _ = writeln!(s, "sample->estimate {}", Percentiles::from_status(est, Hop::SampleToEstimate));
+            let _ = writeln!(
+                s,
+                "sample->estimate {}",
+                Percentiles::from_status(est, Hop::SampleToEstimate)
+            );
         }
         if let Some(ctl) = self.status(Process::Controller) {
-            let _ = writeln!(s, "estimate->command {}", Percentiles::from_status(ctl, Hop::EstimateToCommand));
+            let _ = writeln!(
+                s,
+                "estimate->command {}",
+                Percentiles::from_status(ctl, Hop::EstimateToCommand)
+            );
             if ctl.dropped > 0 {
-                let _ = writeln!(s, "commands without estimate {} (FES held at 0)", ctl.dropped);
+                let _ = writeln!(
+                    s,
+                    "commands without estimate {} (FES held at 0)",
+                    ctl.dropped
+                );
             }
         }
         match &self.calibration {
@@ -117,7 +153,8 @@ impl Summary {
                 );
             }
         }
-        let size = size_mib(&self.recording).map_or("missing".to_string(), |m| format!("{m:.2} MiB"));
+        let size =
+            size_mib(&self.recording).map_or("missing".to_string(), |m| format!("{m:.2} MiB"));
         match self.status(Process::Recorder) {
             Some(r) => {
                 let _ = writeln!(
@@ -137,19 +174,35 @@ impl Summary {
             .iter()
             .filter_map(|(p, st, _, _)| {
                 st.map(|st| {
-                    let fifo = if st.flags & status_flags::RT_SCHED != 0 { "FIFO" } else { "normal" };
-                    let lock = if st.flags & status_flags::RT_MLOCK != 0 { "+mlock" } else { "" };
+                    let fifo = if st.flags & status_flags::RT_SCHED != 0 {
+                        "FIFO"
+                    } else {
+                        "normal"
+                    };
+                    let lock = if st.flags & status_flags::RT_MLOCK != 0 {
+                        "+mlock"
+                    } else {
+                        ""
+                    };
                     format!("{} {fifo}{lock}", p.name())
                 })
             })
             .collect();
         let _ = writeln!(s, "scheduling       {}", rt.join(", "));
-        let exits: Vec<String> = self.finals.iter().map(|(p, _, e, _)| format!("{} {e}", p.name())).collect();
+        let exits: Vec<String> = self
+            .finals
+            .iter()
+            .map(|(p, _, e, _)| format!("{} {e}", p.name()))
+            .collect();
         let _ = writeln!(s, "processes        {}", exits.join(", "));
         if let Some(f) = &self.failure {
             let _ = writeln!(s, "FAILED           {f}");
         }
-        let _ = write!(s, "result           {}", if self.ok() { "ok" } else { "FAILED" });
+        let _ = write!(
+            s,
+            "result           {}",
+            if self.ok() { "ok" } else { "FAILED" }
+        );
         s
     }
 }

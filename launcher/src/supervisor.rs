@@ -42,7 +42,12 @@ impl Managed {
             .process_group(0)
             .spawn()
             .with_context(|| format!("start {}", bin.display()))?;
-        Ok(Self { process, child, exit: None, killed: false })
+        Ok(Self {
+            process,
+            child,
+            exit: None,
+            killed: false,
+        })
     }
 
     pub fn pid(&self) -> u32 {

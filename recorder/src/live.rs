@@ -8,7 +8,7 @@ use std::path::Path;
 use tracing::{info, warn};
 
 use fes_recorder::recording::{Channel, Recording};
-use fes_shared::clock::{monotonic_ns, sleep_until, wall_offset_ns, NS_PER_MS};
+use fes_shared::clock::{NS_PER_MS, monotonic_ns, sleep_until, wall_offset_ns};
 use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, Sub};
 use fes_shared::latency::{Hop, Latency};
@@ -25,7 +25,10 @@ struct Topic<M: Message> {
 
 impl<M: Message> Topic<M> {
     fn open(ipc: &Ipc, rec: &mut Recording) -> anyhow::Result<Self> {
-        Ok(Self { sub: ipc.polled_subscriber::<M>()?, ch: rec.add_channel::<M>()? })
+        Ok(Self {
+            sub: ipc.polled_subscriber::<M>()?,
+            ch: rec.add_channel::<M>()?,
+        })
     }
 
     /// Writes everything queued; returns how many messages.
@@ -86,7 +89,10 @@ fn session_metadata(cfg: &Config) -> BTreeMap<String, String> {
 pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
     let mut rec = Recording::create(output, &cfg.recorder.compression, wall_offset_ns())?;
     rec.metadata("session", session_metadata(cfg))?;
-    rec.metadata("config", BTreeMap::from([("toml".to_string(), cfg.to_toml())]))?;
+    rec.metadata(
+        "config",
+        BTreeMap::from([("toml".to_string(), cfg.to_toml())]),
+    )?;
 
     let ipc = Ipc::open("recorder", &cfg.session.namespace)?;
     let mut topics = Topics {
@@ -132,6 +138,11 @@ pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> a
     status.finish(&counters, &latency)?;
     topics.drain(&mut rec)?; // our own final status
     rec.finish()?;
-    info!("finished {}: {}; {} missing upstream", output.display(), topics.report(), topics.gaps());
+    info!(
+        "finished {}: {}; {} missing upstream",
+        output.display(),
+        topics.report(),
+        topics.gaps()
+    );
     Ok(())
 }

@@ -35,7 +35,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         Cmd::Record { common, output } => {
             let cfg = common.load()?;
             fes_shared::logging::init(&common.log_level).map_err(anyhow::Error::msg)?;
-            let shutdown = fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
+            let shutdown =
+                fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
             let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.recorder);
             rt.log();
             live::run(&cfg, &output, &rt, &shutdown)

@@ -26,7 +26,10 @@ pub fn topic_of<M: Message>() -> String {
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
     #[error("cannot create recording {path}: {source}")]
-    Create { path: PathBuf, source: std::io::Error },
+    Create {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("MCAP write failed: {0}")]
     Mcap(#[from] mcap::McapError),
 }
@@ -66,7 +69,9 @@ pub struct Recording {
 
 impl std::fmt::Debug for Recording {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Recording").field("path", &self.path).finish_non_exhaustive()
+        f.debug_struct("Recording")
+            .field("path", &self.path)
+            .finish_non_exhaustive()
     }
 }
 
@@ -74,7 +79,10 @@ impl Recording {
     /// Creates `path`; `compression` is `zstd`, `lz4` or `none`. `wall_offset_ns` turns monotonic
     /// stamps into wall-clock log times.
     pub fn create(path: &Path, compression: &str, wall_offset_ns: i64) -> Result<Self> {
-        let file = File::create(path).map_err(|source| RecordingError::Create { path: path.into(), source })?;
+        let file = File::create(path).map_err(|source| RecordingError::Create {
+            path: path.into(),
+            source,
+        })?;
         let compression = match compression {
             "zstd" => Some(mcap::Compression::Zstd),
             "lz4" => Some(mcap::Compression::Lz4),
@@ -87,7 +95,12 @@ impl Recording {
             .library(concat!("fes-recorder ", env!("CARGO_PKG_VERSION")))
             .disable_seeking(true)
             .create(NoSeek::new(BufWriter::new(file)))?;
-        Ok(Self { writer, path: path.into(), buf: Vec::with_capacity(512), wall_offset_ns })
+        Ok(Self {
+            writer,
+            path: path.into(),
+            buf: Vec::with_capacity(512),
+            wall_offset_ns,
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -96,9 +109,19 @@ impl Recording {
 
     /// Adds the schema and channel of one payload type.
     pub fn add_channel<M: Message>(&mut self) -> Result<Channel<M>> {
-        let schema = self.writer.add_schema(M::SCHEMA_NAME, "ros2msg", M::SCHEMA.as_bytes())?;
-        let id = self.writer.add_channel(schema, &topic_of::<M>(), "cdr", &BTreeMap::new())?;
-        Ok(Channel { id, next_seq: None, written: 0, gaps: 0, _m: PhantomData })
+        let schema = self
+            .writer
+            .add_schema(M::SCHEMA_NAME, "ros2msg", M::SCHEMA.as_bytes())?;
+        let id = self
+            .writer
+            .add_channel(schema, &topic_of::<M>(), "cdr", &BTreeMap::new())?;
+        Ok(Channel {
+            id,
+            next_seq: None,
+            written: 0,
+            gaps: 0,
+            _m: PhantomData,
+        })
     }
 
     /// Writes one message; its log time is its publish stamp on the wall clock.
@@ -114,7 +137,12 @@ impl Recording {
         self.buf.extend_from_slice(msg.as_bytes());
         let t = (msg.t_publish_ns() as i64 + self.wall_offset_ns).max(0) as u64;
         self.writer.write_to_known_channel(
-            &mcap::records::MessageHeader { channel_id: ch.id, sequence: msg.seq() as u32, log_time: t, publish_time: t },
+            &mcap::records::MessageHeader {
+                channel_id: ch.id,
+                sequence: msg.seq() as u32,
+                log_time: t,
+                publish_time: t,
+            },
             &self.buf,
         )?;
         ch.written += 1;
@@ -123,7 +151,10 @@ impl Recording {
 
     /// Writes a metadata record (`name` with string key-value pairs).
     pub fn metadata(&mut self, name: &str, pairs: BTreeMap<String, String>) -> Result<()> {
-        self.writer.write_metadata(&mcap::records::Metadata { name: name.into(), metadata: pairs })?;
+        self.writer.write_metadata(&mcap::records::Metadata {
+            name: name.into(),
+            metadata: pairs,
+        })?;
         Ok(())
     }
 
@@ -158,10 +189,24 @@ mod tests {
         let mut samples = rec.add_channel::<Sample>().unwrap();
         let mut commands = rec.add_channel::<Command>().unwrap();
         for k in [0u64, 1, 2, 5] {
-            let s = Sample { seq: k, t_publish_ns: 10 * k, z_nm: k as f64 * 0.5, tau_fes_true_nm: f64::NAN, ..Sample::default() };
+            let s = Sample {
+                seq: k,
+                t_publish_ns: 10 * k,
+                z_nm: k as f64 * 0.5,
+                tau_fes_true_nm: f64::NAN,
+                ..Sample::default()
+            };
             rec.write(&mut samples, &s).unwrap();
         }
-        rec.write(&mut commands, &Command { seq: 0, pw_us: 150.0, ..Command::default() }).unwrap();
+        rec.write(
+            &mut commands,
+            &Command {
+                seq: 0,
+                pw_us: 150.0,
+                ..Command::default()
+            },
+        )
+        .unwrap();
         assert_eq!(samples.gaps(), 2, "seq 3 and 4 are missing");
         rec.finish().unwrap();
 
@@ -171,16 +216,25 @@ mod tests {
             let m = m.unwrap();
             assert_eq!(&m.data[..4], &CDR_HEADER);
             if m.channel.topic == "/fes/sample" {
-                assert_eq!(m.channel.schema.as_ref().unwrap().name, "fes_msgs/msg/Sample");
+                assert_eq!(
+                    m.channel.schema.as_ref().unwrap().name,
+                    "fes_msgs/msg/Sample"
+                );
                 let s = Sample::from_bytes(&m.data[4..]).unwrap();
                 assert_eq!(m.log_time, s.t_publish_ns + 1_000);
                 got.push(s);
             }
         }
-        assert_eq!(got.iter().map(|s| s.seq).collect::<Vec<_>>(), vec![0, 1, 2, 5]);
+        assert_eq!(
+            got.iter().map(|s| s.seq).collect::<Vec<_>>(),
+            vec![0, 1, 2, 5]
+        );
         assert_eq!(got[2].z_nm, 1.0);
         assert!(got[0].tau_fes_true_nm.is_nan());
-        assert!(mcap::Summary::read(&bytes).unwrap().is_some(), "a finished file is indexed");
+        assert!(
+            mcap::Summary::read(&bytes).unwrap().is_some(),
+            "a finished file is indexed"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -28,15 +28,22 @@ pub fn realtime_ns() -> u64 {
 /// An absolute deadline, so that the loop period does not drift by the time the loop body takes,
 /// and a signal only shortens the sleep (the caller checks for shutdown and goes on).
 pub fn sleep_until(deadline_ns: u64) {
-    let ts = Timespec { tv_sec: (deadline_ns / 1_000_000_000) as i64, tv_nsec: (deadline_ns % 1_000_000_000) as i64 };
+    let ts = Timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as i64,
+        tv_nsec: (deadline_ns % 1_000_000_000) as i64,
+    };
     // Interrupted by a signal: return early; the caller's loop checks its shutdown flag.
     let _ = rustix::thread::clock_nanosleep_absolute(ClockId::Monotonic, &ts);
 }
 
 /// Sleeps for `ns` nanoseconds (used outside the loop only).
 pub fn sleep_ns(ns: u64) {
-    let ts = Timespec { tv_sec: (ns / 1_000_000_000) as i64, tv_nsec: (ns % 1_000_000_000) as i64 };
-    let _: NanosleepRelativeResult = rustix::thread::clock_nanosleep_relative(ClockId::Monotonic, &ts);
+    let ts = Timespec {
+        tv_sec: (ns / 1_000_000_000) as i64,
+        tv_nsec: (ns % 1_000_000_000) as i64,
+    };
+    let _: NanosleepRelativeResult =
+        rustix::thread::clock_nanosleep_relative(ClockId::Monotonic, &ts);
 }
 
 /// Offset that turns a monotonic stamp into wall-clock time: `wall = mono + offset`.

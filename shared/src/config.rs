@@ -19,7 +19,10 @@ pub const HARD_PW_LIMIT_US: f64 = 500.0;
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read config {path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("config {path} is not valid TOML for this version: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("config field `{field}`: {message}")]
@@ -27,7 +30,10 @@ pub enum ConfigError {
 }
 
 fn invalid(field: impl Into<String>, message: impl Into<String>) -> ConfigError {
-    ConfigError::Invalid { field: field.into(), message: message.into() }
+    ConfigError::Invalid {
+        field: field.into(),
+        message: message.into(),
+    }
 }
 
 /// A whole session's configuration.
@@ -58,7 +64,11 @@ pub struct Session {
 
 impl Default for Session {
     fn default() -> Self {
-        Self { namespace: "fes".into(), seed: 1, subject_id: "virtual-01".into() }
+        Self {
+            namespace: "fes".into(),
+            seed: 1,
+            subject_id: "virtual-01".into(),
+        }
     }
 }
 
@@ -74,7 +84,10 @@ pub struct ProcessRt {
 
 impl Default for ProcessRt {
     fn default() -> Self {
-        Self { priority: 0, cpu: None }
+        Self {
+            priority: 0,
+            cpu: None,
+        }
     }
 }
 
@@ -96,10 +109,22 @@ impl Default for Rt {
         Self {
             enabled: true,
             mlockall: true,
-            acquisition: ProcessRt { priority: 80, cpu: None },
-            estimator: ProcessRt { priority: 70, cpu: None },
-            controller: ProcessRt { priority: 70, cpu: None },
-            recorder: ProcessRt { priority: 0, cpu: None },
+            acquisition: ProcessRt {
+                priority: 80,
+                cpu: None,
+            },
+            estimator: ProcessRt {
+                priority: 70,
+                cpu: None,
+            },
+            controller: ProcessRt {
+                priority: 70,
+                cpu: None,
+            },
+            recorder: ProcessRt {
+                priority: 10,
+                cpu: None,
+            },
         }
     }
 }
@@ -158,7 +183,10 @@ pub struct Device {
 
 impl Default for Device {
     fn default() -> Self {
-        Self { source: "virtual".into(), time_scale: 1.0 }
+        Self {
+            source: "virtual".into(),
+            time_scale: 1.0,
+        }
     }
 }
 
@@ -258,7 +286,10 @@ pub struct Estimator {
 
 impl Default for Estimator {
     fn default() -> Self {
-        Self { kind: "static".into(), calibration_min_points: 50 }
+        Self {
+            kind: "static".into(),
+            calibration_min_points: 50,
+        }
     }
 }
 
@@ -274,7 +305,10 @@ pub struct Controller {
 
 impl Default for Controller {
     fn default() -> Self {
-        Self { mode: "protocol".into(), estimate_wait_fraction: 0.6 }
+        Self {
+            mode: "protocol".into(),
+            estimate_wait_fraction: 0.6,
+        }
     }
 }
 
@@ -291,24 +325,36 @@ pub struct Recorder {
 
 impl Default for Recorder {
     fn default() -> Self {
-        Self { flush_interval_ms: 500, poll_interval_ms: 20, compression: "zstd".into() }
+        Self {
+            flush_interval_ms: 500,
+            poll_interval_ms: 20,
+            compression: "zstd".into(),
+        }
     }
 }
 
 impl Config {
     /// Reads, parses and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.into(),
+            source,
+        })?;
         Self::parse(&text).map_err(|e| match e {
-            ConfigError::Parse { message, .. } => ConfigError::Parse { path: path.into(), message },
+            ConfigError::Parse { message, .. } => ConfigError::Parse {
+                path: path.into(),
+                message,
+            },
             other => other,
         })
     }
 
     /// Parses and validates config text.
     pub fn parse(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Config =
-            toml::from_str(text).map_err(|e| ConfigError::Parse { path: PathBuf::new(), message: e.to_string() })?;
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: PathBuf::new(),
+            message: e.to_string(),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -321,60 +367,112 @@ impl Config {
     /// Checks every range the processes rely on; the error names the field.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let ns = &self.session.namespace;
-        if ns.is_empty() || ns.len() > 32 || !ns.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-            return Err(invalid("session.namespace", format!("'{ns}' must be 1-32 characters of [A-Za-z0-9_-]")));
+        if ns.is_empty()
+            || ns.len() > 32
+            || !ns
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return Err(invalid(
+                "session.namespace",
+                format!("'{ns}' must be 1-32 characters of [A-Za-z0-9_-]"),
+            ));
         }
 
         let s = &self.safety;
         positive_at_most("safety.pw_max_us", s.pw_max_us, HARD_PW_LIMIT_US)?;
-        positive_at_most("safety.slew_up_us_per_tick", s.slew_up_us_per_tick, HARD_PW_LIMIT_US)?;
+        positive_at_most(
+            "safety.slew_up_us_per_tick",
+            s.slew_up_us_per_tick,
+            HARD_PW_LIMIT_US,
+        )?;
         positive_at_most("safety.watchdog_ms", s.watchdog_ms, 1000.0)?;
-        positive_at_most("safety.max_continuous_stim_s", s.max_continuous_stim_s, 600.0)?;
+        positive_at_most(
+            "safety.max_continuous_stim_s",
+            s.max_continuous_stim_s,
+            600.0,
+        )?;
         positive_at_most("safety.forced_rest_s", s.forced_rest_s, 600.0)?;
-        positive_at_most("safety.max_deflection_rad", s.max_deflection_rad, std::f64::consts::PI)?;
+        positive_at_most(
+            "safety.max_deflection_rad",
+            s.max_deflection_rad,
+            std::f64::consts::PI,
+        )?;
         positive_at_most("safety.motor_max_nm", s.motor_max_nm, 50.0)?;
         if s.resume_after_valid == 0 {
             return Err(invalid("safety.resume_after_valid", "must be at least 1"));
         }
-        if !(s.elbow_min_rad.is_finite() && s.elbow_max_rad.is_finite() && s.elbow_min_rad < s.elbow_max_rad) {
-            return Err(invalid("safety.elbow_max_rad", "must be finite and above safety.elbow_min_rad"));
+        if !(s.elbow_min_rad.is_finite()
+            && s.elbow_max_rad.is_finite()
+            && s.elbow_min_rad < s.elbow_max_rad)
+        {
+            return Err(invalid(
+                "safety.elbow_max_rad",
+                "must be finite and above safety.elbow_min_rad",
+            ));
         }
 
         let d = &self.device;
         if d.source != "virtual" {
-            return Err(invalid("device.source", format!("unknown source '{}' (known: virtual)", d.source)));
+            return Err(invalid(
+                "device.source",
+                format!("unknown source '{}' (known: virtual)", d.source),
+            ));
         }
         positive_at_most("device.time_scale", d.time_scale, 100.0)?;
         if d.wall_tick_ns() as f64 <= s.watchdog_ms * 1e6 / 100.0 {
-            return Err(invalid("device.time_scale", "makes a tick shorter than 1% of the watchdog"));
+            return Err(invalid(
+                "device.time_scale",
+                "makes a tick shorter than 1% of the watchdog",
+            ));
         }
 
         let sub = &self.subject;
         positive_at_most("subject.fatigue_factor", sub.fatigue_factor, 100.0)?;
         positive_at_most("subject.moment_arm_m", sub.moment_arm_m, 0.1)?;
         positive_at_most("subject.inertia_kgm2", sub.inertia_kgm2, 10.0)?;
-        positive_at_most("subject.damping_nms_per_rad", sub.damping_nms_per_rad, 100.0)?;
+        positive_at_most(
+            "subject.damping_nms_per_rad",
+            sub.damping_nms_per_rad,
+            100.0,
+        )?;
         positive_at_most("subject.gravity_nm", sub.gravity_nm, 50.0)?;
-        positive_at_most("subject.sea_stiffness_nm_per_rad", sub.sea_stiffness_nm_per_rad, 10_000.0)?;
+        positive_at_most(
+            "subject.sea_stiffness_nm_per_rad",
+            sub.sea_stiffness_nm_per_rad,
+            10_000.0,
+        )?;
         if !(s.elbow_min_rad..=s.elbow_max_rad).contains(&sub.motor_angle_rad) {
-            return Err(invalid("subject.motor_angle_rad", "must lie inside the safety elbow range"));
+            return Err(invalid(
+                "subject.motor_angle_rad",
+                "must lie inside the safety elbow range",
+            ));
         }
         if !(8..=24).contains(&sub.encoder_bits) {
             return Err(invalid("subject.encoder_bits", "must be 8-24"));
         }
         if !(sub.angle_noise_rad.is_finite() && sub.angle_noise_rad >= 0.0) {
-            return Err(invalid("subject.angle_noise_rad", "must be finite and >= 0"));
+            return Err(invalid(
+                "subject.angle_noise_rad",
+                "must be finite and >= 0",
+            ));
         }
 
         let p = &self.protocol;
         if p.peaks_us.is_empty() {
-            return Err(invalid("protocol.peaks_us", "needs at least one stimulation"));
+            return Err(invalid(
+                "protocol.peaks_us",
+                "needs at least one stimulation",
+            ));
         }
         for (i, &peak) in p.peaks_us.iter().enumerate() {
             if !(peak.is_finite() && peak > 0.0 && peak <= s.pw_max_us) {
                 return Err(invalid(
                     format!("protocol.peaks_us[{i}]"),
-                    format!("{peak} us must be > 0 and at most safety.pw_max_us ({} us)", s.pw_max_us),
+                    format!(
+                        "{peak} us must be > 0 and at most safety.pw_max_us ({} us)",
+                        s.pw_max_us
+                    ),
                 ));
             }
             if peak / p.up_steps.max(1) as f64 > s.slew_up_us_per_tick {
@@ -398,34 +496,54 @@ impl Config {
         if stim_s > s.max_continuous_stim_s {
             return Err(invalid(
                 "protocol.step_ms",
-                format!("one stimulation lasts {stim_s} s, longer than safety.max_continuous_stim_s"),
+                format!(
+                    "one stimulation lasts {stim_s} s, longer than safety.max_continuous_stim_s"
+                ),
             ));
         }
 
         if self.estimator.kind != "static" {
-            return Err(invalid("estimator.kind", format!("unknown kind '{}' (known: static)", self.estimator.kind)));
+            return Err(invalid(
+                "estimator.kind",
+                format!("unknown kind '{}' (known: static)", self.estimator.kind),
+            ));
         }
         if self.estimator.calibration_min_points < 5 {
-            return Err(invalid("estimator.calibration_min_points", "must be at least 5 (four parameters)"));
+            return Err(invalid(
+                "estimator.calibration_min_points",
+                "must be at least 5 (four parameters)",
+            ));
         }
 
         let c = &self.controller;
         if !matches!(c.mode.as_str(), "protocol" | "idle") {
-            return Err(invalid("controller.mode", format!("unknown mode '{}' (known: protocol, idle)", c.mode)));
+            return Err(invalid(
+                "controller.mode",
+                format!("unknown mode '{}' (known: protocol, idle)", c.mode),
+            ));
         }
         if !(c.estimate_wait_fraction > 0.0 && c.estimate_wait_fraction < 1.0) {
-            return Err(invalid("controller.estimate_wait_fraction", "must be between 0 and 1"));
+            return Err(invalid(
+                "controller.estimate_wait_fraction",
+                "must be between 0 and 1",
+            ));
         }
 
         let r = &self.recorder;
         if !(1..=1000).contains(&r.flush_interval_ms) {
-            return Err(invalid("recorder.flush_interval_ms", "must be 1-1000 (loss on a crash is bounded by it)"));
+            return Err(invalid(
+                "recorder.flush_interval_ms",
+                "must be 1-1000 (loss on a crash is bounded by it)",
+            ));
         }
         if !(1..=200).contains(&r.poll_interval_ms) {
             return Err(invalid("recorder.poll_interval_ms", "must be 1-200"));
         }
         if !matches!(r.compression.as_str(), "zstd" | "lz4" | "none") {
-            return Err(invalid("recorder.compression", format!("unknown '{}' (known: zstd, lz4, none)", r.compression)));
+            return Err(invalid(
+                "recorder.compression",
+                format!("unknown '{}' (known: zstd, lz4, none)", r.compression),
+            ));
         }
 
         for (name, prt) in [
@@ -463,14 +581,20 @@ mod tests {
     use super::*;
 
     fn fixture(name: &str) -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(name)
     }
 
     #[test]
     fn the_shipped_default_config_is_valid_and_equals_the_defaults() {
         let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/default.toml");
         let cfg = Config::load(&path).unwrap();
-        assert_eq!(cfg, Config::default(), "config/default.toml drifted from Config::default()");
+        assert_eq!(
+            cfg,
+            Config::default(),
+            "config/default.toml drifted from Config::default()"
+        );
     }
 
     #[test]
@@ -506,7 +630,10 @@ mod tests {
         ];
         for (file, field) in cases {
             let err = Config::load(&fixture(file)).expect_err(file).to_string();
-            assert!(err.contains(field), "{file}: error '{err}' does not name {field}");
+            assert!(
+                err.contains(field),
+                "{file}: error '{err}' does not name {field}"
+            );
         }
     }
 

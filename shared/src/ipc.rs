@@ -8,7 +8,7 @@
 use std::time::Duration;
 
 use iceoryx2::config::Config as IoxConfig;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -27,15 +27,24 @@ pub struct IpcError {
     pub source: Box<dyn std::error::Error + Send + Sync>,
 }
 
-fn err<E: std::error::Error + Send + Sync + 'static>(context: impl Into<String>) -> impl FnOnce(E) -> IpcError {
+fn err<E: std::error::Error + Send + Sync + 'static>(
+    context: impl Into<String>,
+) -> impl FnOnce(E) -> IpcError {
     let context = context.into();
-    move |e| IpcError { context, source: Box::new(e) }
+    move |e| IpcError {
+        context,
+        source: Box::new(e),
+    }
 }
 
-/// Room in each subscriber's queue (messages). At 100 Hz this is 640 ms: the recorder, which
-/// drains on a timer, can be late by that much before it loses anything, and nobody ever waits
-/// for it (safe overflow drops the oldest instead of blocking the publisher).
-pub const SUBSCRIBER_BUFFER: usize = 64;
+/// Room in the queue of a subscriber that is woken per message (messages): it answers each one
+/// at once; the queue only fills while the process is not being run (2.5 s at 100 Hz), and then
+/// it still answers every tick, late, rather than leave one unanswered.
+pub const WOKEN_BUFFER: usize = 256;
+/// Room in the queue of a subscriber drained on a timer (messages): 20 s at 100 Hz, 2 s at a
+/// time scale of 10. The recorder can fall that far behind before it loses anything, and nobody
+/// ever waits for it (safe overflow drops the oldest instead of blocking the publisher).
+pub const POLLED_BUFFER: usize = 2048;
 /// Publishers per topic: every process publishes status; a restarted process needs a free slot
 /// while its dead predecessor is cleaned up.
 pub const MAX_PUBLISHERS: usize = 8;
@@ -50,7 +59,8 @@ pub fn file_prefix(namespace: &str) -> String {
 /// iceoryx2 settings of a namespace: its own file prefix, everything else default.
 pub fn iceoryx_config(namespace: &str) -> Result<IoxConfig, IpcError> {
     let mut cfg = IoxConfig::default();
-    cfg.global.prefix = FileName::new(file_prefix(namespace).as_bytes()).map_err(err("file prefix"))?;
+    cfg.global.prefix =
+        FileName::new(file_prefix(namespace).as_bytes()).map_err(err("file prefix"))?;
     Ok(cfg)
 }
 
@@ -78,7 +88,10 @@ impl Ipc {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(err(format!("create node {process}")))?;
-        Ok(Self { node, namespace: namespace.to_owned() })
+        Ok(Self {
+            node,
+            namespace: namespace.to_owned(),
+        })
     }
 
     pub fn node(&self) -> &Node<ipc::Service> {
@@ -96,7 +109,7 @@ impl Ipc {
             .publish_subscribe::<M>()
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
-            .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+            .subscriber_max_buffer_size(POLLED_BUFFER)
             .history_size(M::HISTORY)
             .enable_safe_overflow(true)
             .open_or_create()
@@ -105,32 +118,65 @@ impl Ipc {
 
     fn event<M: Message>(&self) -> Result<PortFactoryEvent, IpcError> {
         let name = self.service_name::<M>()?;
-        self.node.service_builder(&name).event().open_or_create().map_err(err(format!("open event {name}")))
+        self.node
+            .service_builder(&name)
+            .event()
+            .open_or_create()
+            .map_err(err(format!("open event {name}")))
     }
 
     /// A publisher of `M` that wakes the topic's listeners on every send.
     pub fn publisher<M: Message>(&self) -> Result<Pub<M>, IpcError> {
-        let port = self.pubsub::<M>()?.publisher_builder().create().map_err(err("create publisher"))?;
-        let notifier = self.event::<M>()?.notifier_builder().create().map_err(err("create notifier"))?;
+        let port = self
+            .pubsub::<M>()?
+            .publisher_builder()
+            .create()
+            .map_err(err("create publisher"))?;
+        let notifier = self
+            .event::<M>()?
+            .notifier_builder()
+            .create()
+            .map_err(err("create notifier"))?;
         Ok(Pub { port, notifier })
     }
 
     /// A subscriber of `M` with a listener to sleep on until the next message.
     pub fn subscriber<M: Message>(&self) -> Result<Sub<M>, IpcError> {
-        let port = self.pubsub::<M>()?.subscriber_builder().create().map_err(err("create subscriber"))?;
-        let listener = self.event::<M>()?.listener_builder().create().map_err(err("create listener"))?;
-        Ok(Sub { port, listener: Some(listener) })
+        let port = self
+            .pubsub::<M>()?
+            .subscriber_builder()
+            .buffer_size(WOKEN_BUFFER)
+            .create()
+            .map_err(err("create subscriber"))?;
+        let listener = self
+            .event::<M>()?
+            .listener_builder()
+            .create()
+            .map_err(err("create listener"))?;
+        Ok(Sub {
+            port,
+            listener: Some(listener),
+        })
     }
 
     /// A subscriber of `M` that is drained on a timer and never woken (the recorder, the
     /// launcher): it adds no wake-ups to the 100 Hz path.
     pub fn polled_subscriber<M: Message>(&self) -> Result<Sub<M>, IpcError> {
-        let port = self.pubsub::<M>()?.subscriber_builder().create().map_err(err("create subscriber"))?;
-        Ok(Sub { port, listener: None })
+        let port = self
+            .pubsub::<M>()?
+            .subscriber_builder()
+            .buffer_size(POLLED_BUFFER)
+            .create()
+            .map_err(err("create subscriber"))?;
+        Ok(Sub {
+            port,
+            listener: None,
+        })
     }
 }
 
-type PortFactoryPubSub<M> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>;
+type PortFactoryPubSub<M> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, M, ()>;
 type PortFactoryEvent = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 
 /// Publisher plus notifier of one topic.
@@ -155,7 +201,9 @@ impl<M: Message> Pub<M> {
 
     /// Delivers history to subscribers that joined since the last send.
     pub fn update_connections(&self) -> Result<(), IpcError> {
-        self.port.update_connections().map_err(err("update connections"))
+        self.port
+            .update_connections()
+            .map_err(err("update connections"))
     }
 }
 
@@ -184,15 +232,79 @@ impl<M: Message> Sub<M> {
         }
     }
 
-    /// Sleeps until a wake-up arrives or `timeout` passes (immediately if polled).
+    /// Sleeps until a wake-up arrives or `timeout` passes (immediately if polled), then consumes
+    /// the wake-ups.
     pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
-        match &self.listener {
-            // A signal ends the wait early; the caller's loop then sees its shutdown flag.
-            Some(l) => match l.timed_wait(|_| {}, timeout) {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-                Err(e) => Err(err("wait")(e)),
-            },
-            None => Ok(()),
+        wait_any(&[self.listener()], timeout)?;
+        self.clear_wakeups();
+        Ok(())
+    }
+}
+
+/// Sleeps until any of `listeners` has a wake-up pending, `timeout` passes, or a signal arrives.
+/// It does not consume the wake-ups (see [`Sub::clear_wakeups`]).
+///
+/// The timeout is exact to the microsecond. iceoryx2's own `timed_wait` rests on `SO_RCVTIMEO`,
+/// which the kernel rounds up to a jiffy (4 ms at HZ=250), and its WaitSet on `epoll_wait`, which
+/// counts whole milliseconds: both too coarse for a deadline inside a 10 ms tick.
+pub fn wait_any(
+    listeners: &[Option<&Listener<ipc::Service>>],
+    timeout: Duration,
+) -> Result<(), IpcError> {
+    fd_wait::poll_readable(listeners, timeout).map_err(err("poll listeners"))
+}
+
+#[allow(unsafe_code)]
+mod fd_wait {
+    use std::os::fd::BorrowedFd;
+    use std::time::Duration;
+
+    use iceoryx2::port::listener::Listener;
+    use iceoryx2::prelude::*;
+    use rustix::event::{PollFd, PollFlags, poll};
+    use rustix::io::Errno;
+    use rustix::time::Timespec;
+
+    fn fd(l: &Listener<ipc::Service>) -> BorrowedFd<'_> {
+        // SAFETY: the descriptor belongs to `l`, which the returned borrow cannot outlive, so it
+        // stays open; callers only poll it, never read, write or close it.
+        unsafe { BorrowedFd::borrow_raw(l.file_descriptor().native_handle()) }
+    }
+
+    /// Polls one or two listeners (the most any process waits on at once).
+    pub fn poll_readable(
+        listeners: &[Option<&Listener<ipc::Service>>],
+        timeout: Duration,
+    ) -> Result<(), Errno> {
+        let ts = Timespec {
+            tv_sec: timeout.as_secs() as i64,
+            tv_nsec: timeout.subsec_nanos() as i64,
+        };
+        let mut present = listeners.iter().flatten();
+        let result = match (present.next(), present.next()) {
+            (None, _) => {
+                std::thread::sleep(timeout);
+                return Ok(());
+            }
+            (Some(a), None) => {
+                let fa = fd(a);
+                poll(&mut [PollFd::new(&fa, PollFlags::IN)], Some(&ts))
+            }
+            (Some(a), Some(b)) => {
+                debug_assert!(present.next().is_none(), "at most two listeners");
+                let (fa, fb) = (fd(a), fd(b));
+                poll(
+                    &mut [
+                        PollFd::new(&fa, PollFlags::IN),
+                        PollFd::new(&fb, PollFlags::IN),
+                    ],
+                    Some(&ts),
+                )
+            }
+        };
+        match result {
+            Ok(_) | Err(Errno::INTR) => Ok(()),
+            Err(e) => Err(e),
         }
     }
 }

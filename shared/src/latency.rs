@@ -28,8 +28,13 @@ pub enum Hop {
 }
 
 impl Hop {
-    pub const ALL: [Hop; HOPS] =
-        [Self::SampleToEstimate, Self::EstimateToCommand, Self::EndToEnd, Self::Compute, Self::TickJitter];
+    pub const ALL: [Hop; HOPS] = [
+        Self::SampleToEstimate,
+        Self::EstimateToCommand,
+        Self::EndToEnd,
+        Self::Compute,
+        Self::TickJitter,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -98,8 +103,13 @@ impl Default for Latency {
 
 impl Latency {
     pub fn new() -> Self {
-        let make = || Histogram::new_with_bounds(1, MAX_TRACKED_NS, 3).expect("static histogram bounds are valid");
-        Self { hists: std::array::from_fn(|_| make()) }
+        let make = || {
+            Histogram::new_with_bounds(1, MAX_TRACKED_NS, 3)
+                .expect("static histogram bounds are valid")
+        };
+        Self {
+            hists: std::array::from_fn(|_| make()),
+        }
     }
 
     /// Records one latency; never allocates, never fails.

@@ -7,7 +7,9 @@ use tracing::Level;
 
 /// Initialises logging at `level` (`error`, `warn`, `info`, `debug`, `trace`).
 pub fn init(level: &str) -> Result<(), String> {
-    let level: Level = level.parse().map_err(|_| format!("unknown log level '{level}'"))?;
+    let level: Level = level
+        .parse()
+        .map_err(|_| format!("unknown log level '{level}'"))?;
     tracing_subscriber::fmt()
         .with_max_level(level)
         .with_writer(std::io::stderr)

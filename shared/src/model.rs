@@ -37,10 +37,18 @@ pub fn inverse(x: &Params, tau_des_nm: f64) -> Result<f64, InverseError> {
     }
     let (lo, hi) = (c, a + c);
     if tau_des_nm <= lo || tau_des_nm >= hi {
-        return Err(InverseError::OutOfRange { tau_nm: tau_des_nm, lo, hi });
+        return Err(InverseError::OutOfRange {
+            tau_nm: tau_des_nm,
+            lo,
+            hi,
+        });
     }
     let pw = -(a / (tau_des_nm - c) - 1.0).ln() / b + d;
-    if pw.is_finite() { Ok(pw) } else { Err(InverseError::NonFinite) }
+    if pw.is_finite() {
+        Ok(pw)
+    } else {
+        Err(InverseError::NonFinite)
+    }
 }
 
 /// Eq. 2 with the desired torque first clamped to the fraction `margin` (0..0.5) inside the
@@ -73,23 +81,50 @@ mod tests {
 
     #[test]
     fn eq1_has_its_documented_shape() {
-        assert!((torque(&X, X[3]) - (X[0] / 2.0 + X[2])).abs() < 1e-12, "midpoint at d");
-        assert!((torque(&X, 1e6) - (X[0] + X[2])).abs() < 1e-9, "saturates at a + c");
-        assert!((torque(&X, -1e6) - X[2]).abs() < 1e-9, "offset c at zero drive");
+        assert!(
+            (torque(&X, X[3]) - (X[0] / 2.0 + X[2])).abs() < 1e-12,
+            "midpoint at d"
+        );
+        assert!(
+            (torque(&X, 1e6) - (X[0] + X[2])).abs() < 1e-9,
+            "saturates at a + c"
+        );
+        assert!(
+            (torque(&X, -1e6) - X[2]).abs() < 1e-9,
+            "offset c at zero drive"
+        );
     }
 
     #[test]
     fn eq2_refuses_torques_outside_the_open_range() {
-        assert!(matches!(inverse(&X, X[2]), Err(InverseError::OutOfRange { .. })));
-        assert!(matches!(inverse(&X, X[0] + X[2]), Err(InverseError::OutOfRange { .. })));
-        assert!(matches!(inverse(&X, 10.0), Err(InverseError::OutOfRange { .. })));
+        assert!(matches!(
+            inverse(&X, X[2]),
+            Err(InverseError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            inverse(&X, X[0] + X[2]),
+            Err(InverseError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            inverse(&X, 10.0),
+            Err(InverseError::OutOfRange { .. })
+        ));
     }
 
     #[test]
     fn eq2_refuses_flat_and_non_finite_parameters() {
-        assert!(matches!(inverse(&[3.0, 0.0, 0.0, 200.0], 1.0), Err(InverseError::NotIncreasing { .. })));
-        assert!(matches!(inverse(&[f64::NAN, 0.03, 0.0, 200.0], 1.0), Err(InverseError::NonFinite)));
-        assert!(matches!(inverse(&X, f64::INFINITY), Err(InverseError::NonFinite)));
+        assert!(matches!(
+            inverse(&[3.0, 0.0, 0.0, 200.0], 1.0),
+            Err(InverseError::NotIncreasing { .. })
+        ));
+        assert!(matches!(
+            inverse(&[f64::NAN, 0.03, 0.0, 200.0], 1.0),
+            Err(InverseError::NonFinite)
+        ));
+        assert!(matches!(
+            inverse(&X, f64::INFINITY),
+            Err(InverseError::NonFinite)
+        ));
         // b near 0 gives huge but finite pulse widths; the interlock clamps those.
         let pw = inverse(&[3.0, 1e-12, 0.0, 200.0], 2.9).unwrap();
         assert!(pw.is_finite() && pw > 1e9);

@@ -33,12 +33,16 @@ impl RtReport {
         match &self.sched_fifo {
             None => tracing::info!("rt: SCHED_FIFO not requested"),
             Some(Ok(p)) => tracing::info!("rt: SCHED_FIFO priority {p} granted"),
-            Some(Err(e)) => tracing::warn!("rt: SCHED_FIFO not permitted ({e}); running with normal scheduling"),
+            Some(Err(e)) => {
+                tracing::warn!("rt: SCHED_FIFO not permitted ({e}); running with normal scheduling")
+            }
         }
         match &self.mlockall {
             None => tracing::info!("rt: mlockall not requested"),
             Some(Ok(())) => tracing::info!("rt: memory locked"),
-            Some(Err(e)) => tracing::warn!("rt: mlockall not permitted ({e}); page faults can stall the loop"),
+            Some(Err(e)) => {
+                tracing::warn!("rt: mlockall not permitted ({e}); page faults can stall the loop")
+            }
         }
         match &self.affinity {
             None => {}
@@ -51,12 +55,20 @@ impl RtReport {
 /// Applies the real-time settings of one process to the calling thread and the process memory.
 pub fn setup(rt: &Rt, process: &ProcessRt) -> RtReport {
     if !rt.enabled {
-        return RtReport { sched_fifo: None, mlockall: None, affinity: None };
+        return RtReport {
+            sched_fifo: None,
+            mlockall: None,
+            affinity: None,
+        };
     }
     let sched_fifo = (process.priority > 0).then(|| set_fifo(process.priority));
     let mlockall = rt.mlockall.then(lock_memory);
     let affinity = process.cpu.map(pin);
-    RtReport { sched_fifo, mlockall, affinity }
+    RtReport {
+        sched_fifo,
+        mlockall,
+        affinity,
+    }
 }
 
 fn set_fifo(priority: u8) -> Result<u8, String> {
@@ -81,5 +93,7 @@ fn pin(cpu: usize) -> Result<usize, String> {
         return Err(format!("CPU {cpu} does not exist"));
     }
     set.set(cpu);
-    rustix::thread::sched_setaffinity(None, &set).map(|()| cpu).map_err(|e| e.to_string())
+    rustix::thread::sched_setaffinity(None, &set)
+        .map(|()| cpu)
+        .map_err(|e| e.to_string())
 }

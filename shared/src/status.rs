@@ -40,10 +40,22 @@ impl StatusReporter {
             rt_flags |= status_flags::RT_MLOCK;
         }
         let now = monotonic_ns();
-        Ok(Self { port: ipc.publisher::<Status>()?, process, start_ns: now, next_ns: now, rt_flags })
+        Ok(Self {
+            port: ipc.publisher::<Status>()?,
+            process,
+            start_ns: now,
+            next_ns: now,
+            rt_flags,
+        })
     }
 
-    fn publish(&self, now: u64, c: &Counters, latency: &Latency, flags: u32) -> Result<(), IpcError> {
+    fn publish(
+        &self,
+        now: u64,
+        c: &Counters,
+        latency: &Latency,
+        flags: u32,
+    ) -> Result<(), IpcError> {
         let mut st = Status {
             seq: c.seq,
             t_sample_ns: c.t_sample_ns,
@@ -79,6 +91,11 @@ impl StatusReporter {
 
     /// The last status, with final counters and percentiles.
     pub fn finish(&self, c: &Counters, latency: &Latency) -> Result<(), IpcError> {
-        self.publish(monotonic_ns(), c, latency, status_flags::READY | status_flags::FINAL)
+        self.publish(
+            monotonic_ns(),
+            c,
+            latency,
+            status_flags::READY | status_flags::FINAL,
+        )
     }
 }

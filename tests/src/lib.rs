@@ -1,1 +1,316 @@
+//! Helpers for the multi-process tests: an isolated iceoryx2 namespace that cleans up after itself,
+//! the launcher run as a child with a bounded wait, a probe of the machine's own scheduling
+//! stalls, and a decoder for recordings.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use fes_shared::clock::{monotonic_ns, sleep_until};
+use fes_shared::ipc::file_prefix;
+use fes_shared::messages::{Calibration, Command as Cmd, Estimate, Message, Sample, Status};
+
+/// Serialises the tests that run a whole pipeline: one pipeline's real-time processes would
+/// otherwise preempt another's on a two-core machine, and "no deadline misses" is a claim about a
+/// pipeline that has the machine to itself.
+pub fn exclusive() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Directory of the release binaries, next to the test executable (`target/release/deps/..`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target directory")
+        .to_path_buf();
+    let launch = dir.join("fes-launch");
+    assert!(
+        launch.is_file(),
+        "{} is missing: run `cargo build --release --workspace` before the tests (the README's test command does)",
+        launch.display()
+    );
+    dir
+}
+
+/// A namespace of its own for one test; removes every iceoryx2 file of it on drop, also when the
+/// test fails.
+#[derive(Debug)]
+pub struct Namespace {
+    pub name: String,
+    pub dir: PathBuf,
+}
+
+impl Namespace {
+    pub fn new(test: &str) -> Self {
+        let name = format!("t{}_{}", std::process::id(), test);
+        assert!(name.len() <= 32, "namespace {name} too long");
+        let dir = std::env::temp_dir().join(format!("fes-test-{name}"));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        Self { name, dir }
+    }
+
+    /// Every file iceoryx2 left for this namespace: shared memory in /dev/shm and the service,
+    /// node and socket files under /tmp/iceoryx2.
+    pub fn leftover_files(&self) -> Vec<PathBuf> {
+        let prefix = file_prefix(&self.name);
+        let mut found = vec![];
+        for root in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2")] {
+            collect(root, &prefix, &mut found);
+        }
+        found
+    }
+}
+
+fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let path = e.path();
+        if e.file_name().to_string_lossy().contains(prefix) {
+            out.push(path.clone());
+        }
+        if e.file_type().is_ok_and(|t| t.is_dir()) {
+            collect(&path, prefix, out);
+        }
+    }
+}
+
+impl Drop for Namespace {
+    fn drop(&mut self) {
+        for f in self.leftover_files() {
+            let _ = std::fs::remove_file(&f).or_else(|_| std::fs::remove_dir_all(&f));
+        }
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
+}
+
+/// A running `fes-launch`; killed by PID on drop if it is still running.
+#[derive(Debug)]
+pub struct Launch {
+    child: Option<Child>,
+    /// Readers of stdout and stderr, so that a chatty process never blocks on a full pipe.
+    readers: Vec<std::thread::JoinHandle<String>>,
+}
+
+/// What a finished launch printed.
+#[derive(Debug)]
+pub struct Finished {
+    pub status: ExitStatus,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl Finished {
+    /// PIDs of the processes the launcher started, from its "started (pid N)" lines.
+    pub fn child_pids(&self) -> Vec<u32> {
+        self.stderr
+            .lines()
+            .filter_map(|l| l.split("(pid ").nth(1))
+            .filter_map(|r| r.split(')').next()?.parse().ok())
+            .collect()
+    }
+
+    /// The recording path from the summary.
+    pub fn recording(&self) -> PathBuf {
+        let line = self
+            .stdout
+            .lines()
+            .find(|l| l.starts_with("recording "))
+            .expect("summary has a recording line");
+        PathBuf::from(line.split_whitespace().nth(1).unwrap())
+    }
+}
+
+impl Launch {
+    pub fn start(ns: &Namespace, config: &Path, duration_s: f64) -> Self {
+        let child = Command::new(bin_dir().join("fes-launch"))
+            .args([
+                "--config",
+                config.to_str().unwrap(),
+                "--namespace",
+                &ns.name,
+            ])
+            .args(["--out", ns.dir.join("recordings").to_str().unwrap()])
+            .args(["--duration", &duration_s.to_string()])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start fes-launch");
+        let mut child = child;
+        let readers = vec![
+            pipe_reader(child.stdout.take().unwrap()),
+            pipe_reader(child.stderr.take().unwrap()),
+        ];
+        Self {
+            child: Some(child),
+            readers,
+        }
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
+    /// Waits at most `limit` (a hang guard, not a timing assertion).
+    pub fn wait(mut self, limit: Duration) -> Finished {
+        let start = Instant::now();
+        let child = self.child.as_mut().expect("running");
+        while child.try_wait().unwrap().is_none() {
+            assert!(
+                start.elapsed() < limit,
+                "fes-launch still running after {limit:?}"
+            );
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let status = self.child.take().unwrap().wait().unwrap();
+        let mut texts = self.readers.drain(..).map(|r| r.join().unwrap());
+        Finished {
+            status,
+            stdout: texts.next().unwrap(),
+            stderr: texts.next().unwrap(),
+        }
+    }
+}
+
+fn pipe_reader(mut pipe: impl std::io::Read + Send + 'static) -> std::thread::JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        let _ = pipe.read_to_end(&mut buf);
+        String::from_utf8_lossy(&buf).into_owned()
+    })
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        if let Some(child) = &mut self.child
+            && child.try_wait().ok().flatten().is_none()
+        {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Watches the machine's own scheduling: one thread per CPU, pinned, asks to wake every
+/// millisecond and records every wake-up later than `threshold`. A deadline miss that coincides
+/// with such a stall is the machine's (a hypervisor that did not run the VCPU), not the pipeline's.
+#[derive(Debug)]
+pub struct StallProbe {
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<Vec<(u64, u64)>>>,
+}
+
+impl StallProbe {
+    pub fn start(threshold: Duration) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threshold = threshold.as_nanos() as u64;
+        let threads = (0..cpus)
+            .map(|cpu| {
+                let stop = Arc::clone(&stop);
+                std::thread::spawn(move || {
+                    let mut set = rustix::thread::CpuSet::new();
+                    set.set(cpu);
+                    let _ = rustix::thread::sched_setaffinity(None, &set);
+                    // Above the pipeline's priorities, so that our own processes cannot look like
+                    // a stall; without the privilege it still sees hypervisor stalls.
+                    let _ = thread_priority::set_thread_priority_and_policy(
+                        thread_priority::thread_native_id(),
+                        thread_priority::ThreadPriority::Crossplatform(90u8.try_into().unwrap()),
+                        thread_priority::ThreadSchedulePolicy::Realtime(
+                            thread_priority::RealtimeThreadSchedulePolicy::Fifo,
+                        ),
+                    );
+                    let mut stalls = vec![];
+                    let mut next = monotonic_ns();
+                    while !stop.load(Ordering::Relaxed) {
+                        next += 1_000_000;
+                        sleep_until(next);
+                        let now = monotonic_ns();
+                        if now > next + threshold {
+                            stalls.push((next, now));
+                        }
+                        if now > next + 1_000_000 {
+                            next = now;
+                        }
+                    }
+                    stalls
+                })
+            })
+            .collect();
+        Self { stop, threads }
+    }
+
+    /// Stops the probe; returns the stall windows `[expected, actual]` (ns, monotonic).
+    pub fn finish(self) -> Vec<(u64, u64)> {
+        self.stop.store(true, Ordering::Relaxed);
+        let mut all: Vec<(u64, u64)> = self
+            .threads
+            .into_iter()
+            .flat_map(|t| t.join().unwrap())
+            .collect();
+        all.sort();
+        all
+    }
+}
+
+/// Every message of a recording, decoded per topic.
+#[derive(Debug, Default)]
+pub struct Decoded {
+    pub samples: Vec<Sample>,
+    pub estimates: Vec<Estimate>,
+    pub commands: Vec<Cmd>,
+    pub calibrations: Vec<Calibration>,
+    pub statuses: Vec<Status>,
+    pub summary_present: bool,
+}
+
+fn decode<M: Message>(data: &[u8], out: &mut Vec<M>) {
+    assert_eq!(&data[..4], &[0, 1, 0, 0], "CDR header");
+    out.push(
+        M::from_bytes(&data[4..])
+            .unwrap_or_else(|| panic!("{} has the wrong size", M::SCHEMA_NAME)),
+    );
+}
+
+pub fn read_recording(path: &Path) -> Decoded {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
+    let mut d = Decoded::default();
+    for m in mcap::MessageStream::new(&bytes).expect("valid MCAP") {
+        let m = m.expect("every record decodes");
+        let schema = m
+            .channel
+            .schema
+            .as_ref()
+            .expect("every channel has a schema");
+        assert_eq!(schema.encoding, "ros2msg");
+        assert_eq!(m.channel.message_encoding, "cdr");
+        match m.channel.topic.as_str() {
+            "/fes/sample" => decode(&m.data, &mut d.samples),
+            "/fes/estimate" => decode(&m.data, &mut d.estimates),
+            "/fes/command" => decode(&m.data, &mut d.commands),
+            "/fes/calibration" => decode(&m.data, &mut d.calibrations),
+            "/fes/status" => decode(&m.data, &mut d.statuses),
+            other => panic!("unexpected topic {other}"),
+        }
+    }
+    d.summary_present = mcap::Summary::read(&bytes)
+        .expect("summary readable")
+        .is_some();
+    d
+}
+
+/// Writes a config file for a test into its namespace directory.
+pub fn write_config(ns: &Namespace, name: &str, toml: &str) -> PathBuf {
+    let path = ns.dir.join(name);
+    std::fs::write(&path, toml).unwrap();
+    path
+}

@@ -29,7 +29,12 @@ pub enum Process {
 }
 
 impl Process {
-    pub const ALL: [Process; 4] = [Self::Acquisition, Self::Estimator, Self::Controller, Self::Recorder];
+    pub const ALL: [Process; 4] = [
+        Self::Acquisition,
+        Self::Estimator,
+        Self::Controller,
+        Self::Recorder,
+    ];
 
     pub fn from_u32(v: u32) -> Option<Self> {
         Self::ALL.into_iter().find(|p| *p as u32 == v)

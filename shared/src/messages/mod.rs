@@ -117,10 +117,20 @@ mod tests {
             let (ty, name) = line.trim().split_once(' ').unwrap();
             let base = ty.split('[').next().unwrap();
             let align = ros_size(base);
-            assert_eq!(offset % align, 0, "{}: field {name} would need CDR padding", M::SCHEMA_NAME);
+            assert_eq!(
+                offset % align,
+                0,
+                "{}: field {name} would need CDR padding",
+                M::SCHEMA_NAME
+            );
             offset += ros_size(ty);
         }
-        assert_eq!(offset, std::mem::size_of::<M>(), "{}: schema and struct differ in size", M::SCHEMA_NAME);
+        assert_eq!(
+            offset,
+            std::mem::size_of::<M>(),
+            "{}: schema and struct differ in size",
+            M::SCHEMA_NAME
+        );
         assert!(M::SCHEMA.starts_with("uint64 seq\nuint64 t_sample_ns\nuint64 t_publish_ns\n"));
     }
 
@@ -135,7 +145,13 @@ mod tests {
 
     #[test]
     fn bytes_round_trip_bit_for_bit() {
-        let s = Sample { seq: u64::MAX, z_nm: -0.0, tau_fes_true_nm: f64::NAN, flags: 7, ..Default::default() };
+        let s = Sample {
+            seq: u64::MAX,
+            z_nm: -0.0,
+            tau_fes_true_nm: f64::NAN,
+            flags: 7,
+            ..Default::default()
+        };
         let back = Sample::from_bytes(s.as_bytes()).unwrap();
         assert_eq!(back.seq, u64::MAX);
         assert_eq!(back.z_nm.to_bits(), (-0.0f64).to_bits());

@@ -1,0 +1,255 @@
+//! The whole pipeline, as real processes, on the virtual subject.
+//!
+//! Each test has its own iceoryx2 namespace and removes its files afterwards; waits are bounded
+//! by hang guards, and no test asserts how long anything took.
+
+use std::collections::HashSet;
+use std::path::Path;
+use std::time::Duration;
+
+use fes_shared::config::{Config, TICK_NS};
+use fes_shared::messages::{Process, sample_flags, status_flags};
+use fes_tests::{Launch, Namespace, StallProbe, read_recording, write_config};
+
+/// One whole cycle of the default protocol (four stimulations, 64.4 s of session) plus its
+/// lead-in, in real time: the 10 ms budget is the one the lab runs with.
+const CYCLE_CONFIG: &str = r#"
+[protocol]
+cycles = 1
+"#;
+const CYCLE_WALL_S: f64 = 67.0;
+
+fn assert_no_leftovers(ns: &Namespace, pids: &[u32]) {
+    for pid in pids {
+        assert!(
+            !Path::new(&format!("/proc/{pid}")).exists(),
+            "process {pid} is still alive after the session"
+        );
+    }
+    let files = ns.leftover_files();
+    assert!(
+        files.is_empty(),
+        "shared-memory files left behind: {files:?}"
+    );
+}
+
+#[test]
+fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behind() {
+    let _machine = fes_tests::exclusive();
+    let ns = Namespace::new("cycle");
+    let config = write_config(&ns, "cycle.toml", CYCLE_CONFIG);
+    let cfg = Config::load(&config).unwrap();
+    let wall_tick = cfg.device.wall_tick_ns();
+
+    // A thread above the pipeline's priority that wakes 1 ms late means the machine itself did not
+    // run it (cyclictest's measure); on a healthy PC that never happens.
+    let probe = StallProbe::start(Duration::from_millis(1));
+    let run = Launch::start(&ns, &config, CYCLE_WALL_S).wait(Duration::from_secs(180));
+    let stalls = probe.finish();
+    assert!(
+        run.status.success(),
+        "launch failed: {}\n{}\n{}",
+        run.status,
+        run.stdout,
+        run.stderr
+    );
+    assert!(run.stdout.contains("result           ok"), "{}", run.stdout);
+    assert!(
+        run.stdout.contains("calibration      a="),
+        "calibration missing from summary:\n{}",
+        run.stdout
+    );
+
+    let rec = read_recording(&run.recording());
+    assert!(rec.summary_present, "the recording was not finished");
+
+    // Every tick has a sample, in order, without gaps...
+    let n = rec.samples.len() as u64;
+    let session_ticks = (2.0 + 64.4) / (TICK_NS as f64 * 1e-9);
+    assert!(
+        n as f64 > session_ticks,
+        "only {n} ticks: the cycle did not complete"
+    );
+    let gap = rec
+        .samples
+        .iter()
+        .enumerate()
+        .find(|(i, s)| s.seq != *i as u64);
+    assert!(
+        gap.is_none(),
+        "sample sequence has a gap at index {:?}",
+        gap.map(|(i, s)| (i, s.seq))
+    );
+    // ...and an estimate and a command for the same tick.
+    let est: HashSet<u64> = rec.estimates.iter().map(|e| e.seq).collect();
+    let cmd: HashSet<u64> = rec.commands.iter().map(|c| c.seq).collect();
+    for s in &rec.samples {
+        assert!(est.contains(&s.seq), "tick {} has no estimate", s.seq);
+        assert!(cmd.contains(&s.seq), "tick {} has no command", s.seq);
+    }
+    assert_eq!(rec.estimates.len() as u64, n, "one estimate per sample");
+    assert_eq!(rec.commands.len() as u64, n, "one command per sample");
+
+    // The protocol stimulated the subject up to its last peak, and calibration fit that cycle.
+    let peak = rec.samples.iter().map(|s| s.pw_us).fold(0.0, f64::max);
+    assert_eq!(peak, 300.0, "the last stimulation's peak was never applied");
+    let true_peak = rec
+        .samples
+        .iter()
+        .map(|s| s.tau_fes_true_nm)
+        .fold(0.0, f64::max);
+    assert!(
+        (2.0..4.5).contains(&true_peak),
+        "virtual subject peak torque {true_peak} N.m"
+    );
+    assert_eq!(rec.calibrations.len(), 1);
+    let cal = rec.calibrations[0];
+    assert!(cal.x.iter().all(|v| v.is_finite()));
+    assert!(
+        cal.rmse_nm < 0.5 && cal.spearman_r > 0.5,
+        "poor calibration: {cal:?}"
+    );
+    assert!(
+        (1.0..6.0).contains(&(cal.x[0] + cal.x[2])),
+        "saturation torque a + c = {}",
+        cal.x[0] + cal.x[2]
+    );
+
+    // Every process sent a final status; acquisition's counts match the recorded flags.
+    for p in Process::ALL {
+        assert!(
+            rec.statuses
+                .iter()
+                .any(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0),
+            "{} sent no final status",
+            p.name()
+        );
+    }
+    let acq = rec
+        .statuses
+        .iter()
+        .rev()
+        .find(|s| s.process == Process::Acquisition as u32)
+        .unwrap();
+    assert_eq!(acq.ticks, n);
+    let flagged: Vec<u64> = rec
+        .samples
+        .iter()
+        .filter(|s| s.flags & sample_flags::DEADLINE_MISSED != 0)
+        .map(|s| s.seq - 1)
+        .collect();
+    assert!(
+        acq.deadline_misses as usize >= flagged.len(),
+        "misses {} < flagged {}",
+        acq.deadline_misses,
+        flagged.len()
+    );
+
+    // No deadline miss that the machine does not explain: each one must fall where the stall
+    // probe saw the machine itself not running a thread on time.
+    let t_of = |k: u64| rec.samples[k as usize].t_sample_ns;
+    let unexplained: Vec<u64> = flagged
+        .iter()
+        .copied()
+        .filter(|&k| {
+            let (lo, hi) = (
+                t_of(k).saturating_sub(2 * wall_tick),
+                t_of(k) + 3 * wall_tick,
+            );
+            !stalls.iter().any(|&(a, b)| a < hi && b > lo)
+        })
+        .collect();
+    eprintln!(
+        "{n} ticks, {} deadline misses, {} machine stalls seen by the probe (longest {:.1} ms)",
+        acq.deadline_misses,
+        stalls.len(),
+        stalls.iter().map(|(a, b)| b - a).max().unwrap_or(0) as f64 / 1e6
+    );
+    if let Some(&k) = unexplained.first() {
+        for s in
+            &rec.samples[(k as usize).saturating_sub(3)..(k as usize + 4).min(rec.samples.len())]
+        {
+            eprintln!(
+                "tick {} t={:.3} ms latency {:.3} ms flags {:#x} trip {}",
+                s.seq,
+                (s.t_sample_ns - t_of(0)) as f64 / 1e6,
+                s.command_latency_ns as f64 / 1e6,
+                s.flags,
+                s.trip_reason
+            );
+        }
+    }
+    assert!(
+        unexplained.is_empty(),
+        "deadline misses without a machine stall at ticks {unexplained:?}"
+    );
+
+    assert_no_leftovers(&ns, &run.child_pids());
+}
+
+#[test]
+fn sigterm_to_the_launcher_stops_the_session_safely_and_finishes_the_recording() {
+    let _machine = fes_tests::exclusive();
+    let ns = Namespace::new("sigterm");
+    let config = write_config(&ns, "long.toml", "[device]\ntime_scale = 2.0\n");
+    let launch = Launch::start(&ns, &config, 600.0);
+    let pid = launch.pid();
+    // Let it run a few seconds, then ask it to stop as a lab user's Ctrl-C or a service manager would.
+    std::thread::sleep(Duration::from_secs(5));
+    rustix::process::kill_process(
+        rustix::process::Pid::from_raw(pid as i32).unwrap(),
+        rustix::process::Signal::TERM,
+    )
+    .unwrap();
+    let run = launch.wait(Duration::from_secs(60));
+    assert!(
+        run.status.success(),
+        "launch after SIGTERM: {}\n{}\n{}",
+        run.status,
+        run.stdout,
+        run.stderr
+    );
+    assert!(run.stderr.contains("stop requested"));
+    // Acquisition stopped first: its stimulation-off line precedes every other process's exit.
+    let off = run
+        .stderr
+        .find("stimulation off")
+        .expect("acquisition reported stimulation off");
+    for other in [
+        "fes_controller::live",
+        "fes_estimator::live",
+        "fes_recorder::live",
+    ] {
+        let last = run
+            .stderr
+            .rfind(&format!("{other}\u{1b}"))
+            .or_else(|| run.stderr.rfind(other))
+            .unwrap();
+        assert!(
+            last > off,
+            "{other} logged after... before acquisition stopped stimulation"
+        );
+    }
+    let rec = read_recording(&run.recording());
+    assert!(rec.summary_present, "recording not finished after SIGTERM");
+    assert!(rec.samples.len() > 100);
+    assert_no_leftovers(&ns, &run.child_pids());
+}
+
+#[test]
+fn an_invalid_config_is_refused_before_anything_starts_and_names_the_field() {
+    let ns = Namespace::new("badcfg");
+    let config = write_config(&ns, "bad.toml", "[safety]\npw_max_us = 900.0\n");
+    let run = Launch::start(&ns, &config, 5.0).wait(Duration::from_secs(30));
+    assert!(!run.status.success());
+    assert!(
+        run.stderr.contains("safety.pw_max_us"),
+        "error does not name the field: {}",
+        run.stderr
+    );
+    assert!(
+        run.child_pids().is_empty(),
+        "processes were started with an invalid config"
+    );
+    assert_no_leftovers(&ns, &[]);
+}
