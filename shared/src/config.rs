@@ -73,22 +73,13 @@ impl Default for Session {
 }
 
 /// Real-time scheduling of one process.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProcessRt {
     /// SCHED_FIFO priority 1-99; 0 keeps normal scheduling.
     pub priority: u8,
     /// CPU to pin the process to; absent = no pinning.
     pub cpu: Option<usize>,
-}
-
-impl Default for ProcessRt {
-    fn default() -> Self {
-        Self {
-            priority: 0,
-            cpu: None,
-        }
-    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
