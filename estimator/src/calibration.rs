@@ -1,8 +1,10 @@
 //! Collects the first stimulation cycle for the calibration fit (paper Section 3).
 //!
-//! A cycle is recognised from the data itself (a stimulation is a run of samples with pulse
-//! width > 0), not from the controller's clock, so the same collector works live, on a replay and
-//! on an offline CSV.
+//! A cycle is recognised from the data itself, not from the controller's clock, so the same
+//! collector works live, on a replay and on an offline CSV: a stimulation is a run of samples with
+//! pulse width > 0 that ends with at least `min_rest_ticks` at 0. The rest requirement keeps a
+//! short interruption (an interlock trip, a missed command) from counting as the end of a
+//! stimulation.
 
 use crate::fit::Point;
 
@@ -17,21 +19,26 @@ pub struct CycleData {
 #[derive(Debug, Clone)]
 pub struct Calibrator {
     stimulations_per_cycle: usize,
+    min_rest_ticks: u64,
     completed: usize,
     stimulating: bool,
+    rest_ticks: u64,
     points: Vec<Point>,
     first_seq: Option<u64>,
     last_seq: u64,
 }
 
 impl Calibrator {
-    /// `stimulations_per_cycle` is the protocol's number of peaks; `capacity` the expected number
-    /// of stimulating samples per cycle, reserved up front so collecting does not allocate.
-    pub fn new(stimulations_per_cycle: usize, capacity: usize) -> Self {
+    /// `stimulations_per_cycle` is the protocol's number of peaks; `min_rest_ticks` how long the
+    /// pulse width must stay at 0 for a stimulation to count as ended; `capacity` the expected
+    /// number of stimulating samples per cycle, reserved up front so collecting does not allocate.
+    pub fn new(stimulations_per_cycle: usize, min_rest_ticks: u64, capacity: usize) -> Self {
         Self {
             stimulations_per_cycle: stimulations_per_cycle.max(1),
+            min_rest_ticks: min_rest_ticks.max(1),
             completed: 0,
             stimulating: false,
+            rest_ticks: 0,
             points: Vec::with_capacity(capacity),
             first_seq: None,
             last_seq: 0,
@@ -55,9 +62,14 @@ impl Calibrator {
                 tau_nm: z_nm,
             });
         }
-        let ended = self.stimulating && !on;
-        self.stimulating = on;
-        if ended {
+        if on {
+            self.stimulating = true;
+            self.rest_ticks = 0;
+            return None;
+        }
+        self.rest_ticks += 1;
+        if self.stimulating && self.rest_ticks >= self.min_rest_ticks {
+            self.stimulating = false;
             self.completed += 1;
             if self.completed == self.stimulations_per_cycle {
                 let data = CycleData {
@@ -79,7 +91,7 @@ mod tests {
 
     #[test]
     fn the_cycle_is_ready_when_its_last_stimulation_ends() {
-        let mut c = Calibrator::new(2, 100);
+        let mut c = Calibrator::new(2, 3, 100);
         let mut seq = 0;
         let mut feed = |c: &mut Calibrator, pw: f64, n: usize| {
             let mut out = None;
@@ -91,12 +103,16 @@ mod tests {
         };
         assert!(feed(&mut c, 0.0, 10).is_none());
         assert!(feed(&mut c, 150.0, 5).is_none());
+        // An interruption shorter than the rest (a trip) does not end the stimulation.
+        assert!(feed(&mut c, 0.0, 2).is_none());
+        assert!(feed(&mut c, 150.0, 5).is_none());
         assert!(feed(&mut c, 0.0, 10).is_none());
         assert_eq!(c.completed(), 1);
         assert!(feed(&mut c, 200.0, 5).is_none());
+        assert!(feed(&mut c, 0.0, 2).is_none());
         let data = feed(&mut c, 0.0, 1).expect("cycle complete");
-        assert_eq!(data.points.len(), 10);
-        assert_eq!((data.first_seq, data.last_seq), (10, 29));
+        assert_eq!(data.points.len(), 15);
+        assert_eq!((data.first_seq, data.last_seq), (10, 36));
         assert!(data.points.iter().all(|p| p.pw_us > 0.0));
         assert_eq!(c.completed(), 0);
     }

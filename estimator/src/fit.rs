@@ -31,6 +31,10 @@ pub enum FitError {
     NoSpread,
     #[error("no increasing logistic curve fits the data")]
     NoIncreasingFit,
+    #[error(
+        "the best fit is implausible for the data (a = {a:.3} N.m, d = {d:.1} us): the cycle does not show the curve's top"
+    )]
+    Implausible { a: f64, d: f64 },
 }
 
 fn sse(x: &Params, pts: &[Point]) -> f64 {
@@ -137,6 +141,13 @@ pub fn fit_logistic(pts: &[Point]) -> Result<Fit, FitError> {
         }
     }
     let (x, cost) = best.ok_or(FitError::NoIncreasingFit)?;
+    // A curve whose height or midpoint lies far outside what was measured is an extrapolation
+    // (typically: the cycle never reached saturation); inverting it would be dangerous.
+    let plausible =
+        x[0] <= 2.0 * (z_hi - z_lo) + 0.1 && x[3] >= pw_lo && x[3] <= pw_hi + 0.5 * span;
+    if !plausible {
+        return Err(FitError::Implausible { a: x[0], d: x[3] });
+    }
     let pw: Vec<f64> = pts.iter().map(|p| p.pw_us).collect();
     let tau: Vec<f64> = pts.iter().map(|p| p.tau_nm).collect();
     Ok(Fit {
@@ -251,6 +262,19 @@ mod tests {
         let mut pts = synthetic(&[3.0, 0.03, 0.0, 220.0], 0.05, 3);
         pts[7].tau_nm = f64::NAN;
         assert_eq!(fit_logistic(&pts), Err(FitError::NonFinite { index: 7 }));
+        // Only the foot of the curve: any "fit" would be an extrapolation.
+        let foot: Vec<Point> = (0..200)
+            .map(|i| {
+                p(
+                    100.0 + i as f64 * 0.5,
+                    ((i as f64 * 0.5 - 100.0) / 20.0).exp(),
+                )
+            })
+            .collect();
+        assert!(matches!(
+            fit_logistic(&foot),
+            Err(FitError::Implausible { .. }) | Err(FitError::NoIncreasingFit)
+        ));
     }
 
     #[test]

@@ -58,7 +58,9 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     let p = &cfg.protocol;
     let step_ticks = (p.step_ms * 1e-3 / TICK_S).ceil() as usize;
     let capacity = p.peaks_us.len() * (p.up_steps + p.down_steps) as usize * step_ticks + 64;
-    let mut calibrator = Calibrator::new(p.peaks_us.len(), capacity);
+    // Half the protocol's rest: long enough that a trip is not an end, short enough to fit.
+    let min_rest_ticks = (p.rest_s.min(p.cycle_rest_s) * 0.5 / TICK_S).max(1.0) as u64;
+    let mut calibrator = Calibrator::new(p.peaks_us.len(), min_rest_ticks, capacity);
     let min_points = cfg.estimator.calibration_min_points as usize;
     let mut model: Option<StaticModel> = None;
     let mut fit_pending = false;
