@@ -4,7 +4,9 @@
 //! collector works live, on a replay and on an offline CSV: a stimulation is a run of samples with
 //! pulse width > 0 that ends with at least `min_rest_ticks` at 0. The rest requirement keeps a
 //! short interruption (an interlock trip, a missed command) from counting as the end of a
-//! stimulation.
+//! stimulation. Samples the interlock disturbed (a trip, a forced rest) and the half second after
+//! them are left out: after a trip the pulse width ramps back faster than the muscle follows, and
+//! those points would drag the fit down.
 
 use crate::fit::Point;
 
@@ -16,6 +18,9 @@ pub struct CycleData {
     pub last_seq: u64,
 }
 
+/// Samples left out after the interlock disturbed stimulation (0.5 s).
+pub const HOLDOFF_TICKS: u64 = 50;
+
 #[derive(Debug, Clone)]
 pub struct Calibrator {
     stimulations_per_cycle: usize,
@@ -23,6 +28,7 @@ pub struct Calibrator {
     completed: usize,
     stimulating: bool,
     rest_ticks: u64,
+    holdoff_ticks: u64,
     points: Vec<Point>,
     first_seq: Option<u64>,
     last_seq: u64,
@@ -39,6 +45,7 @@ impl Calibrator {
             completed: 0,
             stimulating: false,
             rest_ticks: 0,
+            holdoff_ticks: 0,
             points: Vec::with_capacity(capacity),
             first_seq: None,
             last_seq: 0,
@@ -50,11 +57,17 @@ impl Calibrator {
         self.completed
     }
 
-    /// Feeds one sample; returns the cycle once its last stimulation has ended, then starts over
-    /// (so a failed fit can be retried on the next cycle).
-    pub fn step(&mut self, seq: u64, pw_us: f64, z_nm: f64) -> Option<CycleData> {
+    /// Feeds one sample; `disturbed` if the interlock overrode the controller at it. Returns the
+    /// cycle once its last stimulation has ended, then starts over (so a failed fit can be retried
+    /// on the next cycle).
+    pub fn step(&mut self, seq: u64, pw_us: f64, z_nm: f64, disturbed: bool) -> Option<CycleData> {
         let on = pw_us > 0.0;
-        if on && z_nm.is_finite() && pw_us.is_finite() {
+        if disturbed {
+            self.holdoff_ticks = HOLDOFF_TICKS;
+        } else {
+            self.holdoff_ticks = self.holdoff_ticks.saturating_sub(1);
+        }
+        if on && self.holdoff_ticks == 0 && z_nm.is_finite() && pw_us.is_finite() {
             self.first_seq.get_or_insert(seq);
             self.last_seq = seq;
             self.points.push(Point {
@@ -96,7 +109,7 @@ mod tests {
         let mut feed = |c: &mut Calibrator, pw: f64, n: usize| {
             let mut out = None;
             for _ in 0..n {
-                out = out.or(c.step(seq, pw, pw / 100.0));
+                out = out.or(c.step(seq, pw, pw / 100.0, false));
                 seq += 1;
             }
             out
@@ -115,5 +128,17 @@ mod tests {
         assert_eq!((data.first_seq, data.last_seq), (10, 36));
         assert!(data.points.iter().all(|p| p.pw_us > 0.0));
         assert_eq!(c.completed(), 0);
+    }
+
+    #[test]
+    fn samples_the_interlock_disturbed_are_left_out_with_their_holdoff() {
+        let mut c = Calibrator::new(1, 5, 1000);
+        c.step(0, 100.0, 1.0, true);
+        for k in 1..200 {
+            c.step(k, 100.0, 1.0, false);
+        }
+        let data = (200..210).find_map(|k| c.step(k, 0.0, 0.0, false)).unwrap();
+        assert_eq!(data.points.len() as u64, 200 - HOLDOFF_TICKS);
+        assert_eq!(data.first_seq, HOLDOFF_TICKS);
     }
 }

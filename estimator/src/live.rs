@@ -13,7 +13,7 @@ use fes_shared::clock::monotonic_ns;
 use fes_shared::config::{Config, TICK_S};
 use fes_shared::ipc::Ipc;
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Calibration, Estimate, Process, Sample};
+use fes_shared::messages::{Calibration, Estimate, Process, Sample, sample_flags};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, STATUS_PERIOD_NS, StatusReporter};
@@ -46,6 +46,11 @@ impl Fitter {
             .expect("spawn fitter thread");
         Self { jobs, results }
     }
+}
+
+/// The interlock, not the controller, decided this sample's stimulation.
+fn disturbed(s: &Sample) -> bool {
+    s.flags & (sample_flags::INTERLOCK_TRIPPED | sample_flags::FORCED_REST) != 0
 }
 
 pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
@@ -102,7 +107,8 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
 
             if model.is_none()
                 && !fit_pending
-                && let Some(cycle) = calibrator.step(sample.seq, sample.pw_us, sample.z_nm)
+                && let Some(cycle) =
+                    calibrator.step(sample.seq, sample.pw_us, sample.z_nm, disturbed(&sample))
             {
                 if cycle.points.len() < min_points {
                     warn!(

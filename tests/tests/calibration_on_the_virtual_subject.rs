@@ -26,7 +26,7 @@ fn the_first_cycle_calibrates_a_model_of_the_subject() {
         let reading = subject.read().unwrap();
         peak_true = peak_true.max(reading.tau_fes_true_nm);
         let z = arm.torques(&reading).z_nm;
-        if let Some(c) = calibrator.step(k, pw, z) {
+        if let Some(c) = calibrator.step(k, pw, z, false) {
             cycle = Some(c);
             break;
         }
