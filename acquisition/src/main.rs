@@ -35,7 +35,8 @@ fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
 
 fn run(args: Args) -> anyhow::Result<()> {
     let cfg = args.common.load()?;
-    fes_shared::logging::init(&args.common.log_level).map_err(anyhow::Error::msg)?;
+    let _log = fes_shared::logging::init(&args.common.log_level, "acquisition")
+        .map_err(anyhow::Error::msg)?;
     let shutdown = fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
     let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.acquisition);
     rt.log();

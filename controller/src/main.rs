@@ -22,7 +22,8 @@ struct Args {
 
 fn run(args: Args) -> anyhow::Result<()> {
     let cfg = args.common.load()?;
-    fes_shared::logging::init(&args.common.log_level).map_err(anyhow::Error::msg)?;
+    let _log = fes_shared::logging::init(&args.common.log_level, "controller")
+        .map_err(anyhow::Error::msg)?;
     let shutdown = fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
     let plan = match cfg.controller.mode.as_str() {
         "protocol" => Plan::Protocol(Protocol::new(&cfg.protocol)),

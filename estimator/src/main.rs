@@ -20,7 +20,8 @@ struct Args {
 
 fn run(args: Args) -> anyhow::Result<()> {
     let cfg = args.common.load()?;
-    fes_shared::logging::init(&args.common.log_level).map_err(anyhow::Error::msg)?;
+    let _log = fes_shared::logging::init(&args.common.log_level, "estimator")
+        .map_err(anyhow::Error::msg)?;
     let shutdown = fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
     // The fitter thread starts before real-time setup so that it keeps normal scheduling and
     // never competes with the per-sample path.

@@ -213,7 +213,8 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     {
         bail!("--duration must be a positive number of seconds, got {d}");
     }
-    fes_shared::logging::init(&args.log_level).map_err(anyhow::Error::msg)?;
+    let _log =
+        fes_shared::logging::init(&args.log_level, "launcher").map_err(anyhow::Error::msg)?;
     let shutdown = Shutdown::install().context("install signal handlers")?;
     let ns = cfg.session.namespace.clone();
     let bins = bin_dir(args)?;
@@ -244,6 +245,8 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         recording.display()
     );
 
+    // Newest first: if any path drops this early, Vec drops front to back, so acquisition is
+    // still stopped before the others.
     let mut children: Vec<Managed> = Vec::new();
     let mut failure: Option<String> = None;
     for p in START_ORDER {
@@ -255,7 +258,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         let mut child = Managed::spawn(&bins, p, &argv)?;
         let ready = wait_ready(&mut monitor, &mut child, &shutdown);
         info!("{} started (pid {})", p.name(), child.pid());
-        children.push(child);
+        children.insert(0, child);
         if let Err(e) = ready {
             failure = Some(format!("start-up failed: {e:#}"));
             break;

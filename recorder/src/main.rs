@@ -34,7 +34,8 @@ fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Cmd::Record { common, output } => {
             let cfg = common.load()?;
-            fes_shared::logging::init(&common.log_level).map_err(anyhow::Error::msg)?;
+            let _log = fes_shared::logging::init(&common.log_level, "recorder")
+                .map_err(anyhow::Error::msg)?;
             let shutdown =
                 fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
             let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.recorder);

@@ -210,29 +210,45 @@ fn sigterm_to_the_launcher_stops_the_session_safely_and_finishes_the_recording()
         run.stderr
     );
     assert!(run.stderr.contains("stop requested"));
-    // Acquisition stopped first: its stimulation-off line precedes every other process's exit.
+    // Acquisition stopped first: its stimulation-off line precedes every other process's last line.
     let off = run
         .stderr
         .find("stimulation off")
         .expect("acquisition reported stimulation off");
-    for other in [
-        "fes_controller::live",
-        "fes_estimator::live",
-        "fes_recorder::live",
-    ] {
+    for other in ["controller:", "estimator:", "recorder:"] {
         let last = run
             .stderr
-            .rfind(&format!("{other}\u{1b}"))
-            .or_else(|| run.stderr.rfind(other))
-            .unwrap();
+            .rfind(other)
+            .unwrap_or_else(|| panic!("no log line from {other}"));
         assert!(
             last > off,
-            "{other} logged after... before acquisition stopped stimulation"
+            "{other} logged its last line before acquisition stopped stimulation"
         );
     }
     let rec = read_recording(&run.recording());
     assert!(rec.summary_present, "recording not finished after SIGTERM");
     assert!(rec.samples.len() > 100);
+    // The estimator and the controller were still running when acquisition stopped: they
+    // answered its last sample.
+    let final_ticks = |p: Process| {
+        rec.statuses
+            .iter()
+            .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
+            .map(|s| s.ticks)
+            .unwrap_or_else(|| panic!("no final status from {}", p.name()))
+    };
+    let n = final_ticks(Process::Acquisition);
+    assert_eq!(n, rec.samples.len() as u64);
+    assert_eq!(
+        final_ticks(Process::Estimator),
+        n,
+        "the estimator stopped before acquisition"
+    );
+    assert_eq!(
+        final_ticks(Process::Controller),
+        n,
+        "the controller stopped before acquisition"
+    );
     assert_no_leftovers(&ns, &run.child_pids());
 }
 
