@@ -6,3 +6,4 @@
 pub mod calibration;
 pub mod estimate;
 pub mod fit;
+pub mod particle_filter;

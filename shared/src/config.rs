@@ -269,17 +269,67 @@ impl Default for Protocol {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Estimator {
-    /// Estimator kind: `static` (the calibrated model of eq. 1, unchanged).
+    /// Estimator kind: `paper` (the particle filter of eqs. 3-11) or `static` (the calibrated
+    /// eq. 1, unchanged: the baseline).
     pub kind: String,
     /// Fewest stimulating samples the calibration fit accepts.
     pub calibration_min_points: u32,
+    pub pf: ParticleFilter,
 }
 
 impl Default for Estimator {
     fn default() -> Self {
         Self {
-            kind: "static".into(),
+            kind: "paper".into(),
             calibration_min_points: 50,
+            pf: ParticleFilter::default(),
+        }
+    }
+}
+
+/// The particle filter of the paper (Section 4). Parameter vectors are `[a, b, c, d]` of eq. 1:
+/// a (N.m), b (1/us), c (N.m), d (us).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ParticleFilter {
+    /// Number of particles N (paper: 50).
+    pub particles: usize,
+    /// Standard deviation of the random walk of each parameter per tick, eq. 4
+    /// (paper: 0.01, 0.00001, 0.01, 0.01).
+    pub process_sd: [f64; 4],
+    /// Standard deviation of the initial spread around the calibration (not in the paper).
+    pub initial_sd: [f64; 4],
+    /// Noise on the previous torque estimate in eq. 5, sigma_h (N.m; paper: 0.2).
+    pub sigma_h_nm: f64,
+    /// Weight of the previous estimate in eq. 5, alpha (paper: 0.5).
+    pub alpha: f64,
+    /// Laplace rate of the sensor pdf, eq. 8, lambda (1/N.m; paper: 0.5).
+    pub lambda: f64,
+    /// Gaussian width of the sensor pdf, eq. 8, sigma_v (N.m; paper: 0.2).
+    pub sigma_v_nm: f64,
+    /// Sensor pdf: `product` reads eq. 8 as exp(-lambda|u| - u^2/(2 sigma_v^2)) (the printed
+    /// `+` grows without bound); `mixture` is an equal Gaussian-Laplace mixture.
+    pub sensor_pdf: String,
+    /// Resample (systematic) when the effective sample size falls below this fraction of N.
+    pub resample_below: f64,
+    /// Length L of the moving average of eq. 11 (paper: 1000); until L estimates exist, the
+    /// average is over those so far.
+    pub moving_average: usize,
+}
+
+impl Default for ParticleFilter {
+    fn default() -> Self {
+        Self {
+            particles: 50,
+            process_sd: [0.01, 0.00001, 0.01, 0.01],
+            initial_sd: [0.1, 0.001, 0.05, 5.0],
+            sigma_h_nm: 0.2,
+            alpha: 0.5,
+            lambda: 0.5,
+            sigma_v_nm: 0.2,
+            sensor_pdf: "product".into(),
+            resample_below: 0.5,
+            moving_average: 1000,
         }
     }
 }
@@ -493,11 +543,38 @@ impl Config {
             ));
         }
 
-        if self.estimator.kind != "static" {
+        let e = &self.estimator;
+        if !matches!(e.kind.as_str(), "paper" | "static") {
             return Err(invalid(
                 "estimator.kind",
-                format!("unknown kind '{}' (known: static)", self.estimator.kind),
+                format!("unknown kind '{}' (known: paper, static)", e.kind),
             ));
+        }
+        let pf = &e.pf;
+        if !(1..=1_000_000).contains(&pf.particles) {
+            return Err(invalid("estimator.pf.particles", "must be 1-1000000"));
+        }
+        for (name, v) in [("process_sd", pf.process_sd), ("initial_sd", pf.initial_sd)] {
+            if let Some(i) = v.iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(invalid(
+                    format!("estimator.pf.{name}[{i}]"),
+                    "must be finite and >= 0",
+                ));
+            }
+        }
+        positive_at_most("estimator.pf.sigma_h_nm", pf.sigma_h_nm, 100.0)?;
+        non_negative_at_most("estimator.pf.alpha", pf.alpha, 1.0)?;
+        positive_at_most("estimator.pf.lambda", pf.lambda, 1000.0)?;
+        positive_at_most("estimator.pf.sigma_v_nm", pf.sigma_v_nm, 100.0)?;
+        if !matches!(pf.sensor_pdf.as_str(), "product" | "mixture") {
+            return Err(invalid(
+                "estimator.pf.sensor_pdf",
+                format!("unknown '{}' (known: product, mixture)", pf.sensor_pdf),
+            ));
+        }
+        non_negative_at_most("estimator.pf.resample_below", pf.resample_below, 1.0)?;
+        if !(1..=1_000_000).contains(&pf.moving_average) {
+            return Err(invalid("estimator.pf.moving_average", "must be 1-1000000"));
         }
         if self.estimator.calibration_min_points < 5 {
             return Err(invalid(

@@ -1,0 +1,405 @@
+//! The particle filter of the paper (Section 4, eqs. 3-11), as written.
+//!
+//! Each particle is a hypothesis `[a, b, c, d]` of eq. 1. Per sample: every parameter takes a
+//! random-walk step (eq. 4); the particle's torque estimate blends its previous one, jittered, with
+//! eq. 1 at the sample's pulse width (eq. 5); its weight is multiplied by the sensor pdf of the
+//! measurement error (eqs. 7-8); the filter's torque and parameters are the weighted means
+//! (eqs. 9-10); the parameters are smoothed by a moving average (eq. 11), and eq. 1 with them is the
+//! model torque the controller inverts.
+//!
+//! Where the paper is silent the choices are config values (`[estimator.pf]`): the initial
+//! spread, systematic resampling when the effective sample size falls below a fraction of N
+//! (weights reset to one, each survivor keeping its torque estimate), the moving average over the
+//! estimates so far until L exist, and the sign in eq. 8.
+//!
+//! Layout: structure of arrays, allocated once; a step allocates nothing. Weights are kept as
+//! logarithms so that hundreds of small sensor likelihoods never underflow. Every draw comes from
+//! one seeded PCG generator: the same seed and inputs give the same estimates bit for bit.
+
+use rand::{RngExt, SeedableRng};
+use rand_distr::{Distribution, StandardNormal};
+use rand_pcg::Pcg64Mcg;
+
+use fes_shared::config::ParticleFilter as PfConfig;
+use fes_shared::model::{self, Params};
+
+/// The sensor pdf of eq. 8.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum SensorPdf {
+    /// `lambda/(sigma_v sqrt(2 pi)) exp(-lambda|u| - u^2/(2 sigma_v^2))`.
+    Product,
+    /// `0.5 N(0, sigma_v) + 0.5 Laplace(lambda)`.
+    Mixture,
+}
+
+/// One step's output.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PfEstimate {
+    /// Eq. 9 (N.m).
+    pub tau_pf_nm: f64,
+    /// Eq. 10.
+    pub x_pf: Params,
+    /// Eq. 11.
+    pub x_avg: Params,
+    /// Eq. 1 with `x_avg` at the step's pulse width (N.m).
+    pub tau_model_nm: f64,
+    /// Effective sample size before any resampling of this step (particles).
+    pub ess: f64,
+    /// The particles were resampled at this step.
+    pub resampled: bool,
+}
+
+/// The filter's settings, checked and in the units it uses.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PfSettings {
+    pub particles: usize,
+    pub process_sd: Params,
+    pub initial_sd: Params,
+    pub sigma_h: f64,
+    pub alpha: f64,
+    pub lambda: f64,
+    pub sigma_v: f64,
+    pub pdf: SensorPdf,
+    pub resample_below: f64,
+    pub moving_average: usize,
+}
+
+impl PfSettings {
+    pub fn from_config(c: &PfConfig) -> Self {
+        Self {
+            particles: c.particles.max(1),
+            process_sd: c.process_sd,
+            initial_sd: c.initial_sd,
+            sigma_h: c.sigma_h_nm,
+            alpha: c.alpha,
+            lambda: c.lambda,
+            sigma_v: c.sigma_v_nm,
+            pdf: if c.sensor_pdf == "mixture" {
+                SensorPdf::Mixture
+            } else {
+                SensorPdf::Product
+            },
+            resample_below: c.resample_below,
+            moving_average: c.moving_average.max(1),
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ParticleFilter {
+    s: PfSettings,
+    rng: Pcg64Mcg,
+    /// Particle parameters, one array per parameter (structure of arrays).
+    x: [Vec<f64>; 4],
+    /// Each particle's torque estimate h (eq. 5).
+    h: Vec<f64>,
+    log_w: Vec<f64>,
+    /// Scratch for normalised weights and for resampling; allocated once.
+    w: Vec<f64>,
+    scratch_x: [Vec<f64>; 4],
+    scratch_h: Vec<f64>,
+    /// Ring buffer of the last L `x_pf` and their running sum (eq. 11).
+    history: Vec<Params>,
+    history_next: usize,
+    history_len: usize,
+    history_sum: Params,
+    log_norm: f64,
+}
+
+impl ParticleFilter {
+    /// Spreads the particles around the calibrated parameters `x0` (paper: "the initial particle
+    /// states are spread around the parameters found in the model calibration stage").
+    pub fn new(s: PfSettings, x0: Params, seed: u64) -> Self {
+        let n = s.particles;
+        let mut rng = Pcg64Mcg::seed_from_u64(seed);
+        let mut x: [Vec<f64>; 4] = std::array::from_fn(|_| Vec::with_capacity(n));
+        for _ in 0..n {
+            for (j, xs) in x.iter_mut().enumerate() {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                xs.push(x0[j] + s.initial_sd[j] * z);
+            }
+        }
+        let h = (0..n)
+            .map(|i| model::torque(&[x[0][i], x[1][i], x[2][i], x[3][i]], 0.0))
+            .collect();
+        let log_norm = (s.lambda / (s.sigma_v * (2.0 * std::f64::consts::PI).sqrt())).ln();
+        Self {
+            history: vec![[0.0; 4]; s.moving_average],
+            rng,
+            x,
+            h,
+            log_w: vec![0.0; n],
+            w: vec![0.0; n],
+            scratch_x: std::array::from_fn(|_| vec![0.0; n]),
+            scratch_h: vec![0.0; n],
+            history_next: 0,
+            history_len: 0,
+            history_sum: [0.0; 4],
+            log_norm,
+            s,
+        }
+    }
+
+    pub fn particles(&self) -> usize {
+        self.h.len()
+    }
+
+    /// Normalised weights of the particles (sum 1).
+    pub fn weights(&self) -> &[f64] {
+        &self.w
+    }
+
+    /// Log of the sensor pdf at measurement error `u` (eq. 8).
+    #[inline]
+    fn log_pdf(&self, u: f64) -> f64 {
+        let (l, sv) = (self.s.lambda, self.s.sigma_v);
+        match self.s.pdf {
+            SensorPdf::Product => self.log_norm - l * u.abs() - u * u / (2.0 * sv * sv),
+            SensorPdf::Mixture => {
+                let g =
+                    (-u * u / (2.0 * sv * sv)).exp() / (sv * (2.0 * std::f64::consts::PI).sqrt());
+                let lap = 0.5 * l * (-l * u.abs()).exp();
+                (0.5 * g + 0.5 * lap).max(f64::MIN_POSITIVE).ln()
+            }
+        }
+    }
+
+    /// One sample: pulse width `pw_us` applied, torque `z_nm` measured (eq. 6).
+    pub fn step(&mut self, pw_us: f64, z_nm: f64) -> PfEstimate {
+        let n = self.h.len();
+        let (alpha, sigma_h) = (self.s.alpha, self.s.sigma_h);
+        let sd = self.s.process_sd;
+        for i in 0..n {
+            let mut p = [0.0; 4];
+            for (j, xs) in self.x.iter_mut().enumerate() {
+                let z: f64 = StandardNormal.sample(&mut self.rng);
+                xs[i] += sd[j] * z;
+                p[j] = xs[i];
+            }
+            let jitter: f64 = StandardNormal.sample(&mut self.rng);
+            let h =
+                alpha * (self.h[i] + sigma_h * jitter) + (1.0 - alpha) * model::torque(&p, pw_us);
+            self.h[i] = h;
+            self.log_w[i] += self.log_pdf(z_nm - h);
+        }
+
+        let max = self.log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let (mut sum, mut sum_sq) = (0.0, 0.0);
+        for i in 0..n {
+            let w = if max.is_finite() {
+                (self.log_w[i] - max).exp()
+            } else {
+                1.0
+            };
+            self.w[i] = w;
+            sum += w;
+            sum_sq += w * w;
+        }
+        let (mut tau_pf, mut x_pf) = (0.0, [0.0; 4]);
+        for i in 0..n {
+            let w = self.w[i] / sum;
+            self.w[i] = w;
+            tau_pf += w * self.h[i];
+            for (j, xs) in self.x.iter().enumerate() {
+                x_pf[j] += w * xs[i];
+            }
+        }
+        let ess = sum * sum / sum_sq;
+        let resampled = ess < self.s.resample_below * n as f64;
+        if resampled {
+            self.resample();
+        } else if max.is_finite() {
+            // Keep the log weights near 0 so they never drift out of range.
+            self.log_w.iter_mut().for_each(|lw| *lw -= max);
+        }
+
+        let x_avg = self.push_average(x_pf);
+        PfEstimate {
+            tau_pf_nm: tau_pf,
+            x_pf,
+            x_avg,
+            tau_model_nm: model::torque(&x_avg, pw_us),
+            ess,
+            resampled,
+        }
+    }
+
+    /// Systematic resampling: N evenly spaced pointers with one random offset into the cumulative
+    /// weights. Survivors keep their parameters and torque estimate; weights reset to one.
+    fn resample(&mut self) {
+        let n = self.h.len();
+        let step = 1.0 / n as f64;
+        let mut u = self.rng.random::<f64>() * step;
+        let (mut i, mut cum) = (0, self.w[0]);
+        for k in 0..n {
+            while u > cum && i + 1 < n {
+                i += 1;
+                cum += self.w[i];
+            }
+            for j in 0..4 {
+                self.scratch_x[j][k] = self.x[j][i];
+            }
+            self.scratch_h[k] = self.h[i];
+            u += step;
+        }
+        std::mem::swap(&mut self.x, &mut self.scratch_x);
+        std::mem::swap(&mut self.h, &mut self.scratch_h);
+        self.log_w.iter_mut().for_each(|lw| *lw = 0.0);
+        self.w.iter_mut().for_each(|w| *w = step);
+    }
+
+    fn push_average(&mut self, x_pf: Params) -> Params {
+        let l = self.history.len();
+        if self.history_len == l {
+            let old = self.history[self.history_next];
+            for j in 0..4 {
+                self.history_sum[j] -= old[j];
+            }
+        } else {
+            self.history_len += 1;
+        }
+        self.history[self.history_next] = x_pf;
+        for j in 0..4 {
+            self.history_sum[j] += x_pf[j];
+        }
+        self.history_next = (self.history_next + 1) % l;
+        let k = self.history_len as f64;
+        self.history_sum.map(|v| v / k)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_distr::Normal;
+
+    const X0: Params = [3.0, 0.03, 0.0, 220.0];
+
+    fn settings() -> PfSettings {
+        PfSettings::from_config(&PfConfig::default())
+    }
+
+    /// A protocol-like drive: ramps to 300 us and back, with rests, repeated.
+    fn pw_at(k: usize) -> f64 {
+        let t = k % 1400;
+        if t < 300 {
+            300.0 * ((t / 15 + 1) as f64 / 20.0)
+        } else if t < 360 {
+            300.0 * (4 - (t - 300) / 15) as f64 / 5.0
+        } else {
+            0.0
+        }
+    }
+
+    fn run(seed: u64, steps: usize, truth: impl Fn(usize) -> Params) -> Vec<PfEstimate> {
+        let mut pf = ParticleFilter::new(settings(), X0, seed);
+        let mut rng = Pcg64Mcg::seed_from_u64(99);
+        let noise = Normal::new(0.0, 0.1).unwrap();
+        (0..steps)
+            .map(|k| {
+                let pw = pw_at(k);
+                pf.step(pw, model::torque(&truth(k), pw) + noise.sample(&mut rng))
+            })
+            .collect()
+    }
+
+    #[test]
+    fn same_seed_same_estimates_bit_for_bit_and_another_seed_differs() {
+        let a = run(7, 2000, |_| X0);
+        let b = run(7, 2000, |_| X0);
+        let c = run(8, 2000, |_| X0);
+        let bits = |v: &[PfEstimate]| {
+            v.iter()
+                .map(|e| (e.tau_pf_nm.to_bits(), e.x_avg.map(f64::to_bits)))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(bits(&a), bits(&b));
+        assert_ne!(bits(&a), bits(&c));
+    }
+
+    #[test]
+    fn it_follows_a_step_change_of_the_parameters() {
+        // After tick 3000 the muscle loses 40% of its strength.
+        let weak = [1.8, 0.03, 0.0, 220.0];
+        let truth = |k: usize| if k < 3000 { X0 } else { weak };
+        let est = run(1, 9000, truth);
+        let pk = 3000 + 8 * 1400 / 2; // well after the change, at a ramp
+        let stim: Vec<usize> = (pk..9000).filter(|&k| pw_at(k) >= 250.0).collect();
+        let err_model: f64 = stim
+            .iter()
+            .map(|&k| (est[k].tau_model_nm - model::torque(&weak, pw_at(k))).abs())
+            .sum::<f64>()
+            / stim.len() as f64;
+        let err_static: f64 = stim
+            .iter()
+            .map(|&k| (model::torque(&X0, pw_at(k)) - model::torque(&weak, pw_at(k))).abs())
+            .sum::<f64>()
+            / stim.len() as f64;
+        assert!(
+            err_model < 0.5 * err_static,
+            "adapted model error {err_model:.3} N.m vs static {err_static:.3} N.m"
+        );
+        let a_before = est[2999].x_avg[0];
+        let a_after = est[8999].x_avg[0];
+        assert!(
+            a_after < a_before - 0.5,
+            "a did not fall: {a_before:.2} -> {a_after:.2}"
+        );
+    }
+
+    #[test]
+    fn resampling_keeps_the_particle_count_and_resets_the_weights() {
+        let mut pf = ParticleFilter::new(settings(), X0, 3);
+        let mut resampled = false;
+        for k in 0..500 {
+            let e = pf.step(pw_at(k), 2.0);
+            if e.resampled {
+                resampled = true;
+                assert_eq!(pf.particles(), 50);
+                assert!(pf.weights().iter().all(|&w| w == 1.0 / 50.0));
+                assert!(pf.log_w.iter().all(|&lw| lw == 0.0));
+            }
+        }
+        assert!(resampled, "a large constant error must force resampling");
+    }
+
+    #[test]
+    fn the_moving_average_starts_over_the_estimates_so_far_then_spans_l() {
+        let mut s = settings();
+        s.moving_average = 3;
+        let mut pf = ParticleFilter::new(s, X0, 1);
+        let xs: Vec<PfEstimate> = (0..5).map(|k| pf.step(pw_at(k), 0.0)).collect();
+        let mean = |r: std::ops::Range<usize>| {
+            let n = r.len() as f64;
+            let mut m = [0.0; 4];
+            for e in &xs[r] {
+                for j in 0..4 {
+                    m[j] += e.x_pf[j] / n;
+                }
+            }
+            m
+        };
+        for (k, range) in [(0, 0..1), (1, 0..2), (2, 0..3), (4, 2..5)] {
+            let m = mean(range);
+            for j in 0..4 {
+                assert!((xs[k].x_avg[j] - m[j]).abs() < 1e-9 * m[j].abs().max(1.0));
+            }
+        }
+    }
+
+    #[test]
+    fn the_sensor_pdf_peaks_at_zero_error_and_decays() {
+        for pdf in [SensorPdf::Product, SensorPdf::Mixture] {
+            let mut s = settings();
+            s.pdf = pdf;
+            let pf = ParticleFilter::new(s, X0, 1);
+            assert!(pf.log_pdf(0.0) > pf.log_pdf(0.1));
+            assert!(pf.log_pdf(0.1) > pf.log_pdf(1.0));
+            assert_eq!(pf.log_pdf(0.3), pf.log_pdf(-0.3));
+            assert!(
+                pf.log_pdf(50.0).is_finite(),
+                "never -inf: a particle can always recover"
+            );
+        }
+    }
+}
