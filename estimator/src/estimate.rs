@@ -4,11 +4,66 @@
 //! calibrated eq. 1 at the sample's pulse width. The particle filter (a later kind) replaces
 //! `tau_pf`/`x_pf`/`x_avg`; the static model stays as its baseline.
 
+use fes_shared::config::Estimator as EstimatorConfig;
 use fes_shared::messages::{Estimate, Sample, estimate_flags};
 use fes_shared::model::{self, Params};
 
+use crate::particle_filter::{ParticleFilter, PfSettings};
+
 /// `Estimate::kind` of the static calibrated model.
 pub const KIND_STATIC: u32 = 0;
+/// `Estimate::kind` of the paper's particle filter.
+pub const KIND_PAPER: u32 = 1;
+
+/// Offsets the session seed for the estimator's generator, so that it never draws the same
+/// stream as the virtual subject, which uses the seed as it is.
+pub const SEED_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// A calibrated estimator of one kind.
+#[derive(Debug, Clone)]
+pub enum Model {
+    Static(StaticModel),
+    Paper(Box<ParticleFilter>),
+}
+
+impl Model {
+    /// The estimator `cfg.kind` starting from the calibration `x`.
+    pub fn new(cfg: &EstimatorConfig, x: Params, session_seed: u64) -> Self {
+        match cfg.kind.as_str() {
+            "static" => Self::Static(StaticModel { x }),
+            _ => Self::Paper(Box::new(ParticleFilter::new(
+                PfSettings::from_config(&cfg.pf),
+                x,
+                session_seed ^ SEED_STREAM,
+            ))),
+        }
+    }
+
+    /// Estimate for one sample.
+    pub fn estimate(&mut self, sample: &Sample) -> Estimate {
+        match self {
+            Self::Static(m) => m.estimate(sample),
+            Self::Paper(pf) => {
+                let e = pf.step(sample.pw_us, sample.z_nm);
+                let finite = e.tau_pf_nm.is_finite()
+                    && e.tau_model_nm.is_finite()
+                    && e.x_avg.iter().all(|v| v.is_finite());
+                Estimate {
+                    seq: sample.seq,
+                    t_sample_ns: sample.t_sample_ns,
+                    t_publish_ns: 0,
+                    tau_pf_nm: e.tau_pf_nm,
+                    x_pf: e.x_pf,
+                    x_avg: e.x_avg,
+                    tau_model_nm: e.tau_model_nm,
+                    ess: e.ess,
+                    flags: if finite { 0 } else { estimate_flags::INVALID },
+                    kind: KIND_PAPER,
+                }
+            }
+        }
+    }
+}
 
 /// The estimate before calibration: nothing is known.
 pub fn uncalibrated(sample: &Sample) -> Estimate {

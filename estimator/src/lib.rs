@@ -6,4 +6,5 @@
 pub mod calibration;
 pub mod estimate;
 pub mod fit;
+pub mod offline;
 pub mod particle_filter;

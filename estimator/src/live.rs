@@ -7,7 +7,7 @@ use std::time::Duration;
 use tracing::{info, warn};
 
 use fes_estimator::calibration::{Calibrator, CycleData};
-use fes_estimator::estimate::{StaticModel, uncalibrated};
+use fes_estimator::estimate::{Model, uncalibrated};
 use fes_estimator::fit::{Fit, FitError, fit_logistic};
 use fes_shared::clock::monotonic_ns;
 use fes_shared::config::{Config, TICK_S};
@@ -67,7 +67,7 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     let min_rest_ticks = (p.rest_s.min(p.cycle_rest_s) * 0.5 / TICK_S).max(1.0) as u64;
     let mut calibrator = Calibrator::new(p.peaks_us.len(), min_rest_ticks, capacity);
     let min_points = cfg.estimator.calibration_min_points as usize;
-    let mut model: Option<StaticModel> = None;
+    let mut model: Option<Model> = None;
     let mut fit_pending = false;
 
     let mut latency = Latency::new();
@@ -76,7 +76,8 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     let mut next_connection_update = 0;
     status.ready(&counters, &latency)?;
     info!(
-        "waiting for samples; calibrating after {} stimulations",
+        "estimator kind {}; calibrating after {} stimulations",
+        cfg.estimator.kind,
         p.peaks_us.len()
     );
 
@@ -91,7 +92,7 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
             }
             expected_seq = Some(sample.seq + 1);
 
-            let estimate = match &model {
+            let estimate = match &mut model {
                 Some(m) => m.estimate(&sample),
                 None => uncalibrated(&sample),
             };
@@ -146,7 +147,7 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
                         "calibrated on ticks {}..={} ({} points): a={a:.3} N.m b={b:.5} 1/us c={c:.3} N.m d={d:.1} us, RMSE {:.3} N.m, Spearman R {:.3}",
                         cycle.first_seq, cycle.last_seq, fit.n_points, fit.rmse_nm, fit.spearman_r
                     );
-                    model = Some(StaticModel { x: fit.x });
+                    model = Some(Model::new(&cfg.estimator, fit.x, cfg.session.seed));
                 }
                 Err(e) => warn!("calibration failed ({e}); retrying on the next cycle"),
             }

@@ -251,9 +251,13 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     let mut failure: Option<String> = None;
     for p in START_ORDER {
         let mut argv = common.clone();
-        if p == Process::Recorder {
-            argv.splice(0..0, ["record".to_string()]);
-            argv.extend(["--output".to_string(), recording.display().to_string()]);
+        match p {
+            Process::Recorder => {
+                argv.splice(0..0, ["record".to_string()]);
+                argv.extend(["--output".to_string(), recording.display().to_string()]);
+            }
+            Process::Estimator => argv.splice(0..0, ["live".to_string()]).for_each(drop),
+            _ => {}
         }
         let mut child = Managed::spawn(&bins, p, &argv)?;
         let ready = wait_ready(&mut monitor, &mut child, &shutdown);
