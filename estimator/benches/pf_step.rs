@@ -12,7 +12,10 @@ fn pf_step(c: &mut Criterion) {
     let x0 = [2.5, 0.035, 0.0, 200.0];
     let mut group = c.benchmark_group("pf_step");
     for n in [50usize, 500, 5000, 50_000] {
-        let settings = PfSettings::from_config(&PfConfig { particles: n, ..PfConfig::default() });
+        let settings = PfSettings::from_config(&PfConfig {
+            particles: n,
+            ..PfConfig::default()
+        });
         let mut pf = ParticleFilter::new(settings, x0, 1);
         let mut k = 0u64;
         group.throughput(Throughput::Elements(n as u64));

@@ -85,6 +85,20 @@ impl PfSettings {
     }
 }
 
+/// Log of the sensor pdf of eq. 8 at measurement error `u`; `log_norm` is the log of its constant.
+#[inline]
+fn log_pdf(s: &PfSettings, log_norm: f64, u: f64) -> f64 {
+    let (l, sv) = (s.lambda, s.sigma_v);
+    match s.pdf {
+        SensorPdf::Product => log_norm - l * u.abs() - u * u / (2.0 * sv * sv),
+        SensorPdf::Mixture => {
+            let g = (-u * u / (2.0 * sv * sv)).exp() / (sv * (2.0 * std::f64::consts::PI).sqrt());
+            let lap = 0.5 * l * (-l * u.abs()).exp();
+            (0.5 * g + 0.5 * lap).max(f64::MIN_POSITIVE).ln()
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct ParticleFilter {
     s: PfSettings,
@@ -150,37 +164,31 @@ impl ParticleFilter {
     }
 
     /// Log of the sensor pdf at measurement error `u` (eq. 8).
-    #[inline]
+    #[cfg(test)]
     fn log_pdf(&self, u: f64) -> f64 {
-        let (l, sv) = (self.s.lambda, self.s.sigma_v);
-        match self.s.pdf {
-            SensorPdf::Product => self.log_norm - l * u.abs() - u * u / (2.0 * sv * sv),
-            SensorPdf::Mixture => {
-                let g =
-                    (-u * u / (2.0 * sv * sv)).exp() / (sv * (2.0 * std::f64::consts::PI).sqrt());
-                let lap = 0.5 * l * (-l * u.abs()).exp();
-                (0.5 * g + 0.5 * lap).max(f64::MIN_POSITIVE).ln()
-            }
-        }
+        log_pdf(&self.s, self.log_norm, u)
     }
 
     /// One sample: pulse width `pw_us` applied, torque `z_nm` measured (eq. 6).
     pub fn step(&mut self, pw_us: f64, z_nm: f64) -> PfEstimate {
         let n = self.h.len();
         let (alpha, sigma_h) = (self.s.alpha, self.s.sigma_h);
-        let sd = self.s.process_sd;
-        for i in 0..n {
-            let mut p = [0.0; 4];
-            for (j, xs) in self.x.iter_mut().enumerate() {
+        // Eq. 4, one parameter at a time: tight loops over contiguous arrays.
+        for (xs, sd) in self.x.iter_mut().zip(self.s.process_sd) {
+            for x in xs.iter_mut() {
                 let z: f64 = StandardNormal.sample(&mut self.rng);
-                xs[i] += sd[j] * z;
-                p[j] = xs[i];
+                *x += sd * z;
             }
+        }
+        // Eqs. 5, 7 and 8.
+        let [a, b, c, d] = &self.x;
+        for i in 0..n {
+            let p = [a[i], b[i], c[i], d[i]];
             let jitter: f64 = StandardNormal.sample(&mut self.rng);
             let h =
                 alpha * (self.h[i] + sigma_h * jitter) + (1.0 - alpha) * model::torque(&p, pw_us);
             self.h[i] = h;
-            self.log_w[i] += self.log_pdf(z_nm - h);
+            self.log_w[i] += log_pdf(&self.s, self.log_norm, z_nm - h);
         }
 
         let max = self.log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
