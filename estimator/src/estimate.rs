@@ -8,12 +8,15 @@ use fes_shared::config::Estimator as EstimatorConfig;
 use fes_shared::messages::{Estimate, Sample, estimate_flags};
 use fes_shared::model::{self, Params};
 
+use crate::kalman::KalmanModel;
 use crate::particle_filter::{ParticleFilter, PfSettings};
 
 /// `Estimate::kind` of the static calibrated model.
 pub const KIND_STATIC: u32 = 0;
 /// `Estimate::kind` of the paper's particle filter.
 pub const KIND_PAPER: u32 = 1;
+/// `Estimate::kind` of the Kalman filter over a and c.
+pub const KIND_KALMAN: u32 = 2;
 
 /// Offsets the session seed for the estimator's generator, so that it never draws the same
 /// stream as the virtual subject, which uses the seed as it is.
@@ -24,6 +27,7 @@ pub const SEED_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
 pub enum Model {
     Static(StaticModel),
     Paper(Box<ParticleFilter>),
+    Kalman(KalmanModel),
 }
 
 impl Model {
@@ -31,6 +35,7 @@ impl Model {
     pub fn new(cfg: &EstimatorConfig, x: Params, session_seed: u64) -> Self {
         match cfg.kind.as_str() {
             "static" => Self::Static(StaticModel { x }),
+            "kalman" => Self::Kalman(KalmanModel::new(&cfg.kalman, x)),
             _ => Self::Paper(Box::new(ParticleFilter::new(
                 PfSettings::from_config(&cfg.pf),
                 x,
@@ -43,6 +48,24 @@ impl Model {
     pub fn estimate(&mut self, sample: &Sample) -> Estimate {
         match self {
             Self::Static(m) => m.estimate(sample),
+            Self::Kalman(kf) => {
+                let e = kf.step(sample.pw_us, sample.z_nm);
+                let finite = e.tau_post_nm.is_finite()
+                    && e.tau_model_nm.is_finite()
+                    && e.x.iter().all(|v| v.is_finite());
+                Estimate {
+                    seq: sample.seq,
+                    t_sample_ns: sample.t_sample_ns,
+                    t_publish_ns: 0,
+                    tau_pf_nm: e.tau_post_nm,
+                    x_pf: e.x,
+                    x_avg: e.x,
+                    tau_model_nm: e.tau_model_nm,
+                    ess: f64::NAN,
+                    flags: if finite { 0 } else { estimate_flags::INVALID },
+                    kind: KIND_KALMAN,
+                }
+            }
             Self::Paper(pf) => {
                 let e = pf.step(sample.pw_us, sample.z_nm);
                 let finite = e.tau_pf_nm.is_finite()

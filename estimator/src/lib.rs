@@ -6,5 +6,6 @@
 pub mod calibration;
 pub mod estimate;
 pub mod fit;
+pub mod kalman;
 pub mod offline;
 pub mod particle_filter;

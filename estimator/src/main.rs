@@ -41,7 +41,7 @@ enum Cmd {
         /// Seed of the first run (run r uses a seed derived from it and r).
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Estimator kind: paper or static.
+        /// Estimator kind: paper (particle filter), kalman (Kalman filter over a, c) or static.
         #[arg(long, default_value = "paper")]
         kind: Kind,
         /// Config whose [estimator] section sets the filter (defaults: the paper's values).
@@ -112,6 +112,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 stimulations_per_cycle: stimulations,
                 calibration_min_points: cfg.estimator.calibration_min_points as usize,
                 pf: cfg.estimator.pf.clone(),
+                kalman: cfg.estimator.kalman.clone(),
                 threads: threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
             };

@@ -275,6 +275,7 @@ pub struct Estimator {
     /// Fewest stimulating samples the calibration fit accepts.
     pub calibration_min_points: u32,
     pub pf: ParticleFilter,
+    pub kalman: Kalman,
 }
 
 impl Default for Estimator {
@@ -283,6 +284,29 @@ impl Default for Estimator {
             kind: "paper".into(),
             calibration_min_points: 50,
             pf: ParticleFilter::default(),
+            kalman: Kalman::default(),
+        }
+    }
+}
+
+/// The `kalman` kind: b and d from calibration, a Kalman filter over `[a, c]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Kalman {
+    /// Random walk of `[a, c]` per tick (N.m).
+    pub process_sd: [f64; 2],
+    /// Initial uncertainty of `[a, c]` around the calibration (N.m).
+    pub initial_sd: [f64; 2],
+    /// Measurement noise plus model mismatch (N.m).
+    pub measurement_sd_nm: f64,
+}
+
+impl Default for Kalman {
+    fn default() -> Self {
+        Self {
+            process_sd: [0.001, 0.0001],
+            initial_sd: [0.2, 0.05],
+            measurement_sd_nm: 0.3,
         }
     }
 }
@@ -544,12 +568,28 @@ impl Config {
         }
 
         let e = &self.estimator;
-        if !matches!(e.kind.as_str(), "paper" | "static") {
+        if !matches!(e.kind.as_str(), "paper" | "kalman" | "static") {
             return Err(invalid(
                 "estimator.kind",
-                format!("unknown kind '{}' (known: paper, static)", e.kind),
+                format!("unknown kind '{}' (known: paper, kalman, static)", e.kind),
             ));
         }
+        for (name, v) in [
+            ("process_sd", e.kalman.process_sd),
+            ("initial_sd", e.kalman.initial_sd),
+        ] {
+            if let Some(i) = v.iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+                return Err(invalid(
+                    format!("estimator.kalman.{name}[{i}]"),
+                    "must be finite and >= 0",
+                ));
+            }
+        }
+        positive_at_most(
+            "estimator.kalman.measurement_sd_nm",
+            e.kalman.measurement_sd_nm,
+            100.0,
+        )?;
         let pf = &e.pf;
         if !(1..=1_000_000).contains(&pf.particles) {
             return Err(invalid("estimator.pf.particles", "must be 1-1000000"));

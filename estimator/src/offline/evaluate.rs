@@ -12,13 +12,14 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use fes_shared::config::{ParticleFilter as PfConfig, TICK_S};
+use fes_shared::config::{Kalman as KalmanConfig, ParticleFilter as PfConfig, TICK_S};
 use fes_shared::model::{self, Params};
 
 use super::trial::Trial;
 use crate::calibration::Calibrator;
 use crate::estimate::SEED_STREAM;
 use crate::fit::{Fit, FitError, fit_logistic};
+use crate::kalman::KalmanModel;
 use crate::particle_filter::{ParticleFilter, PfSettings};
 
 /// Estimator kinds the evaluation compares.
@@ -27,6 +28,8 @@ use crate::particle_filter::{ParticleFilter, PfSettings};
 pub enum Kind {
     /// The particle filter of eqs. 3-11.
     Paper,
+    /// b, d from calibration; a Kalman filter over a, c.
+    Kalman,
     /// The calibrated eq. 1, unchanged.
     Static,
 }
@@ -36,8 +39,11 @@ impl std::str::FromStr for Kind {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "paper" => Ok(Self::Paper),
+            "kalman" => Ok(Self::Kalman),
             "static" => Ok(Self::Static),
-            other => Err(format!("unknown kind '{other}' (known: paper, static)")),
+            other => Err(format!(
+                "unknown kind '{other}' (known: paper, kalman, static)"
+            )),
         }
     }
 }
@@ -50,6 +56,7 @@ pub struct Options {
     pub stimulations_per_cycle: usize,
     pub calibration_min_points: usize,
     pub pf: PfConfig,
+    pub kalman: KalmanConfig,
     pub threads: usize,
 }
 
@@ -127,16 +134,28 @@ struct RunSse {
     pf_truth: f64,
 }
 
-fn one_run(trial: &Trial, x0: Params, settings: &PfSettings, kind: Kind, seed: u64) -> RunSse {
+fn one_run(
+    trial: &Trial,
+    x0: Params,
+    opts: &Options,
+    settings: &PfSettings,
+    kind: Kind,
+    seed: u64,
+) -> RunSse {
     let mut sse = RunSse::default();
     let mut pf = (kind == Kind::Paper).then(|| ParticleFilter::new(settings.clone(), x0, seed));
+    let mut kf = (kind == Kind::Kalman).then(|| KalmanModel::new(&opts.kalman, x0));
     for r in &trial.rows {
-        let (tau_model, tau_pf) = match &mut pf {
-            Some(pf) => {
+        let (tau_model, tau_pf) = match (&mut pf, &mut kf) {
+            (Some(pf), _) => {
                 let e = pf.step(r.pw_us, r.z_nm);
                 (e.tau_model_nm, e.tau_pf_nm)
             }
-            None => {
+            (_, Some(kf)) => {
+                let e = kf.step(r.pw_us, r.z_nm);
+                (e.tau_model_nm, e.tau_post_nm)
+            }
+            _ => {
                 let t = model::torque(&x0, r.pw_us);
                 (t, t)
             }
@@ -194,7 +213,14 @@ pub fn evaluate(
                         }
                         out.push((
                             run,
-                            one_run(trial, x0, &settings, opts.kind, run_seed(opts.seed, run)),
+                            one_run(
+                                trial,
+                                x0,
+                                opts,
+                                &settings,
+                                opts.kind,
+                                run_seed(opts.seed, run),
+                            ),
                         ));
                         progress(done.fetch_add(1, Ordering::Relaxed) + 1, runs);
                     }
@@ -212,7 +238,7 @@ pub fn evaluate(
     let mean_rmse = |f: fn(&RunSse) -> f64| {
         results.iter().map(|(_, s)| (f(s) / n).sqrt()).sum::<f64>() / runs as f64
     };
-    let static_run = one_run(trial, x0, &settings, Kind::Static, 0);
+    let static_run = one_run(trial, x0, opts, &settings, Kind::Static, 0);
     let max_measured = trial.max_measured_nm();
     let truth = trial.has_truth();
     let model_rmse = mean_rmse(|s| s.model);
@@ -299,6 +325,7 @@ mod tests {
             stimulations_per_cycle: 8,
             calibration_min_points: 50,
             pf: PfConfig::default(),
+            kalman: KalmanConfig::default(),
             threads,
         }
     }
@@ -314,6 +341,20 @@ mod tests {
             r.static_model_rmse_nm
         );
         assert!(r.pf_rmse_truth_nm.unwrap() < r.static_model_rmse_truth_nm.unwrap());
+    }
+
+    #[test]
+    fn under_strong_fatigue_the_kalman_model_beats_the_paper_model_and_the_static_one() {
+        let trial = simulate("strong", 1).unwrap();
+        let paper = evaluate(&trial, &opts(Kind::Paper, 4, 2), &|_, _| {}).unwrap();
+        let kalman = evaluate(&trial, &opts(Kind::Kalman, 1, 1), &|_, _| {}).unwrap();
+        assert!(
+            kalman.model_rmse_nm <= 0.75 * paper.model_rmse_nm,
+            "kalman {:.3} vs paper {:.3} N.m",
+            kalman.model_rmse_nm,
+            paper.model_rmse_nm
+        );
+        assert!(kalman.model_rmse_nm < kalman.static_model_rmse_nm);
     }
 
     #[test]
