@@ -25,12 +25,12 @@ pub fn topic_of<M: Message>() -> String {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
-    #[error("cannot create recording {path}: {source}")]
+    #[error("cannot create recording {path}")]
     Create {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("MCAP write failed: {0}")]
+    #[error("MCAP write failed")]
     Mcap(#[from] mcap::McapError),
 }
 

@@ -18,7 +18,7 @@ pub const HARD_PW_LIMIT_US: f64 = 500.0;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read config {path}: {source}")]
+    #[error("cannot read config {path}")]
     Read {
         path: PathBuf,
         source: std::io::Error,

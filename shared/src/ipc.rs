@@ -20,7 +20,7 @@ use crate::messages::Message;
 
 /// An iceoryx2 call that failed, with what we were doing.
 #[derive(Debug, thiserror::Error)]
-#[error("iceoryx2: {context}: {source}")]
+#[error("iceoryx2: {context}")]
 pub struct IpcError {
     pub context: String,
     #[source]

@@ -191,10 +191,11 @@ pub fn evaluate(
     )?;
     let x0 = fit.x;
     let settings = PfSettings::from_config(&opts.pf);
-    let runs = if opts.kind == Kind::Static {
-        1
-    } else {
+    // Only the particle filter draws random numbers; the other kinds give the same run every time.
+    let runs = if opts.kind == Kind::Paper {
         opts.runs
+    } else {
+        1
     };
     let n = trial.rows.len() as f64;
 

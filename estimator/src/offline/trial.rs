@@ -27,7 +27,7 @@ pub struct Trial {
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrialError {
-    #[error("cannot read {path}: {source}")]
+    #[error("cannot read {path}")]
     Read {
         path: PathBuf,
         source: std::io::Error,
