@@ -66,7 +66,7 @@ pub enum EvalError {
     NoCalibrationCycle(usize),
     #[error("the calibration cycle has {got} stimulating samples, fewer than {need}")]
     TooFewPoints { got: usize, need: usize },
-    #[error("calibration failed: {0}")]
+    #[error("calibration failed")]
     Fit(#[from] FitError),
     #[error("--runs must be at least 1")]
     NoRuns,
