@@ -18,6 +18,12 @@ pub struct CycleData {
     pub last_seq: u64,
 }
 
+/// True if the interlock, not the controller, decided a sample's stimulation (`Sample::flags`).
+pub fn disturbed(flags: u32) -> bool {
+    use fes_shared::messages::sample_flags;
+    flags & (sample_flags::INTERLOCK_TRIPPED | sample_flags::FORCED_REST) != 0
+}
+
 /// Samples left out after the interlock disturbed stimulation (0.5 s).
 pub const HOLDOFF_TICKS: u64 = 50;
 

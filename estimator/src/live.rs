@@ -6,14 +6,14 @@ use std::time::Duration;
 
 use tracing::{info, warn};
 
-use fes_estimator::calibration::{Calibrator, CycleData};
+use fes_estimator::calibration::{Calibrator, CycleData, disturbed};
 use fes_estimator::estimate::{Model, uncalibrated};
 use fes_estimator::fit::{Fit, FitError, fit_logistic};
 use fes_shared::clock::monotonic_ns;
 use fes_shared::config::{Config, TICK_S};
 use fes_shared::ipc::Ipc;
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Calibration, Estimate, Process, Sample, sample_flags};
+use fes_shared::messages::{Calibration, Estimate, Process, Sample};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, STATUS_PERIOD_NS, StatusReporter};
@@ -46,11 +46,6 @@ impl Fitter {
             .expect("spawn fitter thread");
         Self { jobs, results }
     }
-}
-
-/// The interlock, not the controller, decided this sample's stimulation.
-fn disturbed(s: &Sample) -> bool {
-    s.flags & (sample_flags::INTERLOCK_TRIPPED | sample_flags::FORCED_REST) != 0
 }
 
 pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
@@ -108,8 +103,12 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
 
             if model.is_none()
                 && !fit_pending
-                && let Some(cycle) =
-                    calibrator.step(sample.seq, sample.pw_us, sample.z_nm, disturbed(&sample))
+                && let Some(cycle) = calibrator.step(
+                    sample.seq,
+                    sample.pw_us,
+                    sample.z_nm,
+                    disturbed(sample.flags),
+                )
             {
                 if cycle.points.len() < min_points {
                     warn!(

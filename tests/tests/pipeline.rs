@@ -7,6 +7,9 @@ use std::collections::HashSet;
 use std::path::Path;
 use std::time::Duration;
 
+use fes_estimator::estimate::KIND_PAPER;
+use fes_estimator::offline::evaluate::calibrate;
+use fes_estimator::offline::trial::Trial;
 use fes_shared::config::{Config, TICK_NS};
 use fes_shared::messages::{Process, sample_flags, status_flags};
 use fes_tests::{Launch, Namespace, StallProbe, read_recording, write_config};
@@ -113,6 +116,39 @@ fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behi
         (1.0..6.0).contains(&(cal.x[0] + cal.x[2])),
         "saturation torque a + c = {}",
         cal.x[0] + cal.x[2]
+    );
+
+    // After calibration the particle filter estimates every tick.
+    let after: Vec<_> = rec.estimates.iter().filter(|e| e.seq > cal.seq).collect();
+    assert!(!after.is_empty());
+    for e in &after {
+        assert_eq!(
+            e.kind, KIND_PAPER,
+            "tick {}: not the particle filter",
+            e.seq
+        );
+        assert_eq!(e.flags, 0, "tick {}: flags {:#x}", e.seq, e.flags);
+        assert!(
+            e.tau_pf_nm.is_finite()
+                && e.tau_model_nm.is_finite()
+                && e.x_avg.iter().all(|v| v.is_finite())
+        );
+        assert!(e.ess > 0.0 && e.ess <= 50.0 + 1e-9, "ESS {}", e.ess);
+    }
+    // The offline tool, run on the recording, finds exactly the calibration the live estimator made.
+    let trial = Trial::load(&run.recording()).unwrap();
+    let offline = calibrate(
+        &trial,
+        cfg.protocol.peaks_us.len(),
+        cfg.estimator.calibration_min_points as usize,
+    )
+    .unwrap();
+    assert_eq!(
+        offline.x.map(f64::to_bits),
+        cal.x.map(f64::to_bits),
+        "offline {:?} vs live {:?}",
+        offline.x,
+        cal.x
     );
 
     // Every process sent a final status; acquisition's counts match the recorded flags.

@@ -114,7 +114,7 @@ pub fn calibrate(trial: &Trial, stimulations: usize, min_points: usize) -> Resul
         .rows
         .iter()
         .enumerate()
-        .find_map(|(k, r)| cal.step(k as u64, r.pw_us, r.z_nm, false))
+        .find_map(|(k, r)| cal.step(k as u64, r.pw_us, r.z_nm, r.disturbed))
         .ok_or(EvalError::NoCalibrationCycle(stimulations))?;
     if cycle.points.len() < min_points {
         return Err(EvalError::TooFewPoints {

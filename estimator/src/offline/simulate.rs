@@ -54,6 +54,7 @@ pub fn simulate(preset: &str, seed: u64) -> Result<Trial, UnknownPreset> {
             pw_us: pw,
             z_nm: arm.torques(&r).z_nm,
             truth_nm: Some(r.tau_fes_true_nm),
+            disturbed: false,
         });
         pw = protocol.at(k).pw_us;
         subject

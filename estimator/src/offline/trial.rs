@@ -16,6 +16,9 @@ pub struct Row {
     pub z_nm: f64,
     /// True FES torque (N.m), if the trial has it.
     pub truth_nm: Option<f64>,
+    /// The interlock overrode the controller at this sample (recordings only): calibration
+    /// leaves it out, as the live estimator did.
+    pub disturbed: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -130,6 +133,7 @@ impl Trial {
                 pw_us,
                 z_nm: num(zi, "z_nm")?,
                 truth_nm: truth.map(|t| num(t, "truth_nm")).transpose()?,
+                disturbed: false,
             });
         }
         if rows.is_empty() {
@@ -170,6 +174,7 @@ impl Trial {
                 pw_us: s.pw_us,
                 z_nm: s.z_nm,
                 truth_nm: s.tau_fes_true_nm.is_finite().then_some(s.tau_fes_true_nm),
+                disturbed: crate::calibration::disturbed(s.flags),
             });
         }
         if rows.is_empty() {
