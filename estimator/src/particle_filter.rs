@@ -159,8 +159,9 @@ impl ParticleFilter {
     }
 
     /// Normalised weights of the particles (sum 1).
-    pub fn weights(&self) -> &[f64] {
-        &self.w
+    pub fn weights(&self) -> Vec<f64> {
+        let sum: f64 = self.log_w.iter().map(|lw| lw.exp()).sum();
+        self.log_w.iter().map(|lw| lw.exp() / sum).collect()
     }
 
     /// Log of the sensor pdf at measurement error `u` (eq. 8).
@@ -191,34 +192,35 @@ impl ParticleFilter {
             self.log_w[i] += log_pdf(&self.s, self.log_norm, z_nm - h);
         }
 
+        // Eqs. 9 and 10 in one pass over the weights, relative to the largest so that none
+        // underflows; the log weights are shifted by the same amount to stay near 0.
         let max = self.log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let (mut sum, mut sum_sq) = (0.0, 0.0);
+        let shift = if max.is_finite() { max } else { 0.0 };
+        let (mut sum, mut sum_sq, mut tau_pf, mut x_pf) = (0.0, 0.0, 0.0, [0.0; 4]);
+        let [a, b, c, d] = &self.x;
         for i in 0..n {
-            let w = if max.is_finite() {
-                (self.log_w[i] - max).exp()
+            let lw = if max.is_finite() {
+                self.log_w[i] - shift
             } else {
-                1.0
+                0.0
             };
+            self.log_w[i] = lw;
+            let w = lw.exp();
             self.w[i] = w;
             sum += w;
             sum_sq += w * w;
-        }
-        let (mut tau_pf, mut x_pf) = (0.0, [0.0; 4]);
-        for i in 0..n {
-            let w = self.w[i] / sum;
-            self.w[i] = w;
             tau_pf += w * self.h[i];
-            for (j, xs) in self.x.iter().enumerate() {
-                x_pf[j] += w * xs[i];
-            }
+            x_pf[0] += w * a[i];
+            x_pf[1] += w * b[i];
+            x_pf[2] += w * c[i];
+            x_pf[3] += w * d[i];
         }
+        tau_pf /= sum;
+        x_pf = x_pf.map(|v| v / sum);
         let ess = sum * sum / sum_sq;
         let resampled = ess < self.s.resample_below * n as f64;
         if resampled {
-            self.resample();
-        } else if max.is_finite() {
-            // Keep the log weights near 0 so they never drift out of range.
-            self.log_w.iter_mut().for_each(|lw| *lw -= max);
+            self.resample(sum);
         }
 
         let x_avg = self.push_average(x_pf);
@@ -234,8 +236,9 @@ impl ParticleFilter {
 
     /// Systematic resampling: N evenly spaced pointers with one random offset into the cumulative
     /// weights. Survivors keep their parameters and torque estimate; weights reset to one.
-    fn resample(&mut self) {
+    fn resample(&mut self, weight_sum: f64) {
         let n = self.h.len();
+        self.w.iter_mut().for_each(|w| *w /= weight_sum);
         let step = 1.0 / n as f64;
         let mut u = self.rng.random::<f64>() * step;
         let (mut i, mut cum) = (0, self.w[0]);
