@@ -184,7 +184,8 @@ impl Summary {
                     } else {
                         ""
                     };
-                    format!("{} {fifo}{lock}", p.name())
+                    let cpu_pct = 100.0 * st.cpu_ns as f64 / st.uptime_ns.max(1) as f64;
+                    format!("{} {fifo}{lock} {cpu_pct:.1}% CPU", p.name())
                 })
             })
             .collect();

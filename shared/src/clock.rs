@@ -23,6 +23,11 @@ pub fn realtime_ns() -> u64 {
     to_ns(clock_gettime(rustix::time::ClockId::Realtime))
 }
 
+/// CPU time of the whole process so far, user and system (ns).
+pub fn process_cpu_ns() -> u64 {
+    to_ns(clock_gettime(rustix::time::ClockId::ProcessCPUTime))
+}
+
 /// Sleeps until `CLOCK_MONOTONIC` reaches `deadline_ns`.
 ///
 /// An absolute deadline, so that the loop period does not drift by the time the loop body takes,

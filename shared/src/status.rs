@@ -65,6 +65,7 @@ impl StatusReporter {
             dropped: c.dropped,
             late_wakeups: c.late_wakeups,
             interlock_trips: c.interlock_trips,
+            cpu_ns: crate::clock::process_cpu_ns(),
             process: self.process as u32,
             flags: flags | self.rt_flags,
             ..Status::default()

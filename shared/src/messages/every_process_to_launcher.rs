@@ -78,6 +78,8 @@ pub struct Status {
     pub late_wakeups: u64,
     /// Times the interlock tripped (acquisition only).
     pub interlock_trips: u64,
+    /// CPU time the process has used since it started, user and system (ns).
+    pub cpu_ns: u64,
     pub lat_count: [u64; HOPS],
     pub lat_p50_ns: [u64; HOPS],
     pub lat_p99_ns: [u64; HOPS],
@@ -103,6 +105,7 @@ uint64 deadline_misses
 uint64 dropped
 uint64 late_wakeups
 uint64 interlock_trips
+uint64 cpu_ns
 uint64[5] lat_count
 uint64[5] lat_p50_ns
 uint64[5] lat_p99_ns
@@ -113,4 +116,4 @@ uint32 flags
 "
 );
 
-const _: () = assert!(core::mem::size_of::<Status>() == 280);
+const _: () = assert!(core::mem::size_of::<Status>() == 288);

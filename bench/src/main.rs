@@ -1,0 +1,557 @@
+//! `fes-bench latency`: the real pipeline beside a raw iceoryx2 three-hop baseline, in one run, on
+//! the same machine, with the same payloads and wake-up mechanism. Prints per-hop and end-to-end
+//! percentiles, deadline misses, CPU time per process and the ratio pipeline / baseline; writes
+//! HdrHistogram percentile distributions (`.hgrm`) to `--out`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::{Parser, Subcommand};
+use hdrhistogram::Histogram;
+use serde::Serialize;
+
+use fes_shared::config::TICK_NS;
+use fes_shared::ipc::Ipc;
+use fes_shared::messages::{Process, Status, status_flags};
+use fes_tests::{Namespace, read_recording};
+
+mod chain;
+
+#[derive(Debug, Parser)]
+#[command(
+    version,
+    about = "Latency benchmark of the FES pipeline beside a raw iceoryx2 baseline"
+)]
+struct Args {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Run the baseline chain, then the pipeline, for --duration each, and compare them.
+    Latency {
+        /// Wall-clock seconds of each run.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        /// Tick rate (Hz): 100 is real time; faster runs the virtual subject's time scale.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        /// Directory for the .hgrm files and the recordings.
+        #[arg(long, default_value = "bench-out")]
+        out: PathBuf,
+        /// Real-time setup (SCHED_FIFO, mlockall) in both runs; reported when not permitted.
+        #[arg(long)]
+        rt: bool,
+        /// A CPU hog on every core during both runs.
+        #[arg(long)]
+        stress: bool,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// One node of the baseline chain (started by `latency`).
+    #[command(hide = true)]
+    ChainNode {
+        #[arg(long)]
+        role: String,
+        #[arg(long)]
+        namespace: String,
+        #[arg(long)]
+        wall_tick_ns: u64,
+        #[arg(long)]
+        ticks: u64,
+        #[arg(long)]
+        rt: bool,
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// Percentiles of one histogram (ns).
+#[derive(Debug, Clone, Copy, Serialize)]
+struct Pct {
+    count: u64,
+    p50: u64,
+    p90: u64,
+    p99: u64,
+    p99_9: u64,
+    p99_99: u64,
+    max: u64,
+}
+
+fn histogram(values: impl IntoIterator<Item = u64>) -> Histogram<u64> {
+    let mut h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("static bounds");
+    for v in values {
+        h.saturating_record(v.max(1));
+    }
+    h
+}
+
+fn pct(h: &Histogram<u64>) -> Pct {
+    let q = |x| {
+        if h.is_empty() {
+            0
+        } else {
+            h.value_at_quantile(x)
+        }
+    };
+    Pct {
+        count: h.len(),
+        p50: q(0.5),
+        p90: q(0.9),
+        p99: q(0.99),
+        p99_9: q(0.999),
+        p99_99: q(0.9999),
+        max: h.max(),
+    }
+}
+
+/// HdrHistogram's percentile-distribution format (what its plotter reads), values in us.
+fn write_hgrm(path: &Path, h: &Histogram<u64>) -> anyhow::Result<()> {
+    let mut s = String::from("       Value     Percentile TotalCount 1/(1-Percentile)\n\n");
+    for v in h.iter_quantiles(1) {
+        let p = v.quantile_iterated_to();
+        let inv = if p < 1.0 {
+            format!("{:.2}", 1.0 / (1.0 - p))
+        } else {
+            "inf".into()
+        };
+        s += &format!(
+            "{:12.3} {:14.12} {:10} {:>14}\n",
+            v.value_iterated_to() as f64 / 1000.0,
+            p,
+            v.count_since_last_iteration(),
+            inv
+        );
+    }
+    s += &format!(
+        "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]\n",
+        h.mean() / 1000.0,
+        h.stdev() / 1000.0
+    );
+    s += &format!(
+        "#[Max     = {:12.3}, Total count    = {:12}]\n",
+        h.max() as f64 / 1000.0,
+        h.len()
+    );
+    std::fs::write(path, s).with_context(|| format!("write {}", path.display()))
+}
+
+/// Busy threads on every core until dropped.
+struct Stress {
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Stress {
+    fn start() -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = (0..n)
+            .map(|_| {
+                let stop = Arc::clone(&stop);
+                std::thread::spawn(move || {
+                    let mut x = 1u64;
+                    while !stop.load(Ordering::Relaxed) {
+                        x = std::hint::black_box(
+                            x.wrapping_mul(6364136223846793005).wrapping_add(1),
+                        );
+                    }
+                })
+            })
+            .collect();
+        Self { stop, threads }
+    }
+}
+
+impl Drop for Stress {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+/// A child process killed by PID if still running when dropped.
+struct Node(Child);
+
+impl Drop for Node {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn terminate(node: &mut Node) -> anyhow::Result<()> {
+    if let Some(pid) = rustix::process::Pid::from_raw(node.0.id() as i32) {
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+    }
+    let st = node.0.wait()?;
+    anyhow::ensure!(st.success(), "a baseline node failed: {st}");
+    Ok(())
+}
+
+struct Baseline {
+    e2e: Histogram<u64>,
+    hop_b: Histogram<u64>,
+    hop_c: Histogram<u64>,
+    misses: u64,
+    ticks: u64,
+    cpu_pct: [f64; 3],
+}
+
+fn run_baseline(
+    ns: &Namespace,
+    out: &Path,
+    wall_tick_ns: u64,
+    ticks: u64,
+    rt: bool,
+) -> anyhow::Result<Baseline> {
+    let me = std::env::current_exe()?;
+    let ipc = Ipc::open("bench", &ns.name)?;
+    let statuses = ipc.polled_subscriber::<Status>()?;
+    let mut nodes = Vec::new();
+    for (role, process) in [
+        ("c", Process::Controller),
+        ("b", Process::Estimator),
+        ("a", Process::Acquisition),
+    ] {
+        let mut cmd = Command::new(&me);
+        cmd.args(["chain-node", "--role", role, "--namespace", &ns.name]);
+        cmd.args([
+            "--wall-tick-ns",
+            &wall_tick_ns.to_string(),
+            "--ticks",
+            &ticks.to_string(),
+        ]);
+        cmd.args(["--out", out.to_str().context("out path is not UTF-8")?]);
+        if rt {
+            cmd.arg("--rt");
+        }
+        nodes.push(Node(cmd.spawn().context("start a baseline node")?));
+        let start = Instant::now();
+        'ready: loop {
+            while let Some(st) = statuses.try_recv()? {
+                if st.process == process as u32 && st.flags & status_flags::READY != 0 {
+                    break 'ready;
+                }
+            }
+            if start.elapsed() > Duration::from_secs(10) {
+                bail!("baseline node {role} did not start");
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    let a = nodes.pop().unwrap();
+    let mut a = a;
+    let st = a.0.wait()?;
+    anyhow::ensure!(st.success(), "baseline node a failed: {st}");
+    for n in nodes.iter_mut().rev() {
+        terminate(n)?;
+    }
+    let (ra, rb, rc) = (
+        chain::load(out, "a")?,
+        chain::load(out, "b")?,
+        chain::load(out, "c")?,
+    );
+    let cpu = |r: &chain::NodeResult| 100.0 * r.cpu_ns as f64 / r.uptime_ns.max(1) as f64;
+    Ok(Baseline {
+        cpu_pct: [cpu(&ra), cpu(&rb), cpu(&rc)],
+        e2e: histogram(ra.latencies_ns),
+        hop_b: histogram(rb.latencies_ns),
+        hop_c: histogram(rc.latencies_ns),
+        misses: ra.misses,
+        ticks: ra.ticks,
+    })
+}
+
+struct PipelineRun {
+    e2e: Histogram<u64>,
+    sample_to_estimate: Histogram<u64>,
+    estimate_to_command: Histogram<u64>,
+    misses: u64,
+    late_wakeups: u64,
+    ticks: u64,
+    jitter: fes_shared::latency::Percentiles,
+    cpu_pct: Vec<(String, f64)>,
+}
+
+fn run_pipeline(
+    ns: &Namespace,
+    out: &Path,
+    rate: f64,
+    duration: f64,
+    rt: bool,
+) -> anyhow::Result<PipelineRun> {
+    let config = out.join("bench.toml");
+    std::fs::write(
+        &config,
+        format!(
+            "[device]\ntime_scale = {}\n\n[rt]\nenabled = {rt}\n",
+            rate / 100.0
+        ),
+    )?;
+    let me = std::env::current_exe()?;
+    let launch = me
+        .parent()
+        .context("fes-bench has no directory")?
+        .join("fes-launch");
+    let st = Command::new(&launch)
+        .args([
+            "--config",
+            config.to_str().unwrap(),
+            "--namespace",
+            &ns.name,
+            "--duration",
+            &duration.to_string(),
+        ])
+        .args(["--out", out.to_str().unwrap(), "--log-level", "warn"])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .with_context(|| format!("run {}", launch.display()))?;
+    anyhow::ensure!(st.success(), "the pipeline run failed: {st}");
+    let mcap = std::fs::read_dir(out)?
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .context("the pipeline run left no recording")?;
+    let rec = read_recording(&mcap);
+    let by_seq: std::collections::HashMap<u64, u64> = rec
+        .estimates
+        .iter()
+        .map(|e| (e.seq, e.t_publish_ns))
+        .collect();
+    let final_of = |p: Process| {
+        rec.statuses
+            .iter()
+            .rev()
+            .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
+            .copied()
+    };
+    let acq = final_of(Process::Acquisition).context("no final status from acquisition")?;
+    Ok(PipelineRun {
+        e2e: histogram(
+            rec.samples
+                .iter()
+                .skip(1)
+                .map(|s| s.command_latency_ns)
+                .filter(|&v| v > 0),
+        ),
+        sample_to_estimate: histogram(rec.estimates.iter().map(|e| e.t_publish_ns - e.t_sample_ns)),
+        estimate_to_command: histogram(rec.commands.iter().filter_map(|c| {
+            by_seq
+                .get(&c.seq)
+                .map(|t| c.t_publish_ns.saturating_sub(*t))
+        })),
+        misses: acq.deadline_misses,
+        late_wakeups: acq.late_wakeups,
+        ticks: acq.ticks,
+        jitter: fes_shared::latency::Percentiles::from_status(
+            &acq,
+            fes_shared::latency::Hop::TickJitter,
+        ),
+        cpu_pct: Process::ALL
+            .iter()
+            .filter_map(|p| {
+                final_of(*p).map(|s| {
+                    (
+                        p.name().to_string(),
+                        100.0 * s.cpu_ns as f64 / s.uptime_ns.max(1) as f64,
+                    )
+                })
+            })
+            .collect(),
+    })
+}
+
+#[derive(Debug, Serialize)]
+struct Report {
+    rate_hz: f64,
+    duration_s: f64,
+    rt: bool,
+    stress: bool,
+    ticks: u64,
+    deadline_misses: u64,
+    late_wakeups: u64,
+    baseline_ticks: u64,
+    baseline_deadline_misses: u64,
+    e2e_ns: Pct,
+    baseline_ns: Pct,
+    sample_to_estimate_ns: Pct,
+    estimate_to_command_ns: Pct,
+    baseline_hop_ab_ns: Pct,
+    baseline_hop_bc_ns: Pct,
+    tick_jitter_p50_ns: u64,
+    tick_jitter_p999_ns: u64,
+    tick_jitter_max_ns: u64,
+    ratio_p99_9: f64,
+    cpu_pct: Vec<(String, f64)>,
+    baseline_cpu_pct: [f64; 3],
+}
+
+fn latency(
+    duration: f64,
+    rate: f64,
+    out: &Path,
+    rt: bool,
+    stress: bool,
+    json: bool,
+) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        duration > 0.0 && rate > 0.0 && rate <= 10_000.0,
+        "--duration and --rate must be positive (rate at most 10 kHz)"
+    );
+    let wall_tick_ns = (TICK_NS as f64 * 100.0 / rate) as u64;
+    let ticks = (duration * rate) as u64;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)?
+        .as_secs();
+    let run_dir = out.join(format!(
+        "{stamp}-{rate}hz{}{}",
+        if rt { "-rt" } else { "" },
+        if stress { "-stress" } else { "" }
+    ));
+    let (bdir, pdir) = (run_dir.join("baseline"), run_dir.join("pipeline"));
+    std::fs::create_dir_all(&bdir)?;
+    std::fs::create_dir_all(&pdir)?;
+    let _stress = stress.then(Stress::start);
+
+    eprintln!("baseline chain: {ticks} ticks at {rate} Hz ...");
+    let bns = Namespace::new("benchb");
+    let base = run_baseline(&bns, &bdir, wall_tick_ns, ticks, rt)?;
+    eprintln!("pipeline: {duration} s at {rate} Hz ...");
+    let pns = Namespace::new("benchp");
+    let pipe = run_pipeline(&pns, &pdir, rate, duration, rt)?;
+
+    for (name, h) in [
+        ("baseline_e2e", &base.e2e),
+        ("baseline_hop_ab", &base.hop_b),
+        ("baseline_hop_bc", &base.hop_c),
+        ("pipeline_e2e", &pipe.e2e),
+        ("pipeline_sample_to_estimate", &pipe.sample_to_estimate),
+        ("pipeline_estimate_to_command", &pipe.estimate_to_command),
+    ] {
+        write_hgrm(&run_dir.join(format!("{name}.hgrm")), h)?;
+    }
+    let (e2e, bl) = (pct(&pipe.e2e), pct(&base.e2e));
+    let report = Report {
+        rate_hz: rate,
+        duration_s: duration,
+        rt,
+        stress,
+        ticks: pipe.ticks,
+        deadline_misses: pipe.misses,
+        late_wakeups: pipe.late_wakeups,
+        baseline_ticks: base.ticks,
+        baseline_deadline_misses: base.misses,
+        e2e_ns: e2e,
+        baseline_ns: bl,
+        sample_to_estimate_ns: pct(&pipe.sample_to_estimate),
+        estimate_to_command_ns: pct(&pipe.estimate_to_command),
+        baseline_hop_ab_ns: pct(&base.hop_b),
+        baseline_hop_bc_ns: pct(&base.hop_c),
+        tick_jitter_p50_ns: pipe.jitter.p50,
+        tick_jitter_p999_ns: pipe.jitter.p999,
+        tick_jitter_max_ns: pipe.jitter.max,
+        ratio_p99_9: e2e.p99_9 as f64 / bl.p99_9.max(1) as f64,
+        cpu_pct: pipe.cpu_pct,
+        baseline_cpu_pct: base.cpu_pct,
+    };
+    if json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        print_table(&report, &run_dir);
+    }
+    Ok(())
+}
+
+fn print_table(r: &Report, dir: &Path) {
+    println!(
+        "\n{} Hz, {} s each, rt {}, stress {}",
+        r.rate_hz, r.duration_s, r.rt, r.stress
+    );
+    println!(
+        "{:<30} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "(us)", "n", "p50", "p90", "p99", "p99.9", "p99.99", "max"
+    );
+    let row = |name: &str, p: &Pct| {
+        let us = |v: u64| v as f64 / 1000.0;
+        println!(
+            "{name:<30} {:>8} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            p.count,
+            us(p.p50),
+            us(p.p90),
+            us(p.p99),
+            us(p.p99_9),
+            us(p.p99_99),
+            us(p.max)
+        );
+    };
+    row("baseline A->B", &r.baseline_hop_ab_ns);
+    row("baseline B->C", &r.baseline_hop_bc_ns);
+    row("baseline end-to-end", &r.baseline_ns);
+    row("pipeline sample->estimate", &r.sample_to_estimate_ns);
+    row("pipeline estimate->command", &r.estimate_to_command_ns);
+    row("pipeline end-to-end", &r.e2e_ns);
+    println!("ratio p99.9 pipeline/baseline  {:.2}", r.ratio_p99_9);
+    println!(
+        "deadline misses                pipeline {} of {} ticks ({} late wake-ups), baseline {} of {}",
+        r.deadline_misses, r.ticks, r.late_wakeups, r.baseline_deadline_misses, r.baseline_ticks
+    );
+    println!(
+        "tick jitter (pipeline)         p50 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+        r.tick_jitter_p50_ns as f64 / 1e3,
+        r.tick_jitter_p999_ns as f64 / 1e3,
+        r.tick_jitter_max_ns as f64 / 1e3
+    );
+    let cpu: Vec<String> = r
+        .cpu_pct
+        .iter()
+        .map(|(n, c)| format!("{n} {c:.2}%"))
+        .collect();
+    println!(
+        "CPU (of one core)              pipeline: {}",
+        cpu.join(", ")
+    );
+    println!(
+        "                               baseline: a {:.2}%, b {:.2}%, c {:.2}%",
+        r.baseline_cpu_pct[0], r.baseline_cpu_pct[1], r.baseline_cpu_pct[2]
+    );
+    println!("histograms                     {}", dir.display());
+}
+
+fn main() -> ExitCode {
+    let result = match Args::parse().command {
+        Cmd::Latency {
+            duration,
+            rate,
+            out,
+            rt,
+            stress,
+            json,
+        } => latency(duration, rate, &out, rt, stress, json),
+        Cmd::ChainNode {
+            role,
+            namespace,
+            wall_tick_ns,
+            ticks,
+            rt,
+            out,
+        } => chain::run_node(&role, &namespace, wall_tick_ns, ticks, rt, &out),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fes-bench: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
