@@ -4,13 +4,14 @@
 
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::Parser;
 
 use fes_acquisition::device::Device;
 use fes_acquisition::virtual_subject::VirtualSubject;
 use fes_shared::cli::CommonArgs;
 use fes_shared::config::Config;
+use fes_shared::messages::Process;
+use fes_shared::startup;
 
 mod tick_loop;
 
@@ -34,14 +35,10 @@ fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = args.common.load()?;
-    let _log = fes_shared::logging::init(&args.common.log_level, "acquisition")
-        .map_err(anyhow::Error::msg)?;
-    let shutdown = fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
-    let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.acquisition);
-    rt.log();
-    let device = open_device(&cfg)?;
-    tick_loop::run(&cfg, device, &rt, &shutdown)
+    let started = startup::start(&args.common, Process::Acquisition)?;
+    let rt = started.realtime();
+    let device = open_device(&started.cfg)?;
+    tick_loop::run(&started.cfg, device, &rt, &started.shutdown)
 }
 
 fn main() -> ExitCode {

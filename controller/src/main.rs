@@ -2,12 +2,13 @@
 
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::Parser;
 
 use fes_controller::control::Plan;
 use fes_controller::protocol::Protocol;
 use fes_shared::cli::CommonArgs;
+use fes_shared::messages::Process;
+use fes_shared::startup;
 
 mod live;
 
@@ -21,18 +22,15 @@ struct Args {
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = args.common.load()?;
-    let _log = fes_shared::logging::init(&args.common.log_level, "controller")
-        .map_err(anyhow::Error::msg)?;
-    let shutdown = fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
+    let started = startup::start(&args.common, Process::Controller)?;
+    let cfg = &started.cfg;
     let plan = match cfg.controller.mode.as_str() {
         "protocol" => Plan::Protocol(Protocol::new(&cfg.protocol)),
         "idle" => Plan::Idle,
         other => anyhow::bail!("unknown controller mode '{other}'"),
     };
-    let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.controller);
-    rt.log();
-    live::run(&cfg, plan, &rt, &shutdown)
+    let rt = started.realtime();
+    live::run(cfg, plan, &rt, &started.shutdown)
 }
 
 fn main() -> ExitCode {

@@ -1,8 +1,8 @@
 //! The estimate published for every sample.
 //!
-//! Until calibration the fields are NaN and flagged; afterwards the static kind evaluates the
-//! calibrated eq. 1 at the sample's pulse width. The particle filter (a later kind) replaces
-//! `tau_pf`/`x_pf`/`x_avg`; the static model stays as its baseline.
+//! Until calibration the fields are NaN and flagged; afterwards the configured kind answers: the
+//! paper's particle filter, the Kalman filter over a and c, or the static calibrated eq. 1 (the
+//! baseline).
 
 use fes_shared::config::Estimator as EstimatorConfig;
 use fes_shared::messages::{Estimate, Sample, estimate_flags};
@@ -50,58 +50,73 @@ impl Model {
             Self::Static(m) => m.estimate(sample),
             Self::Kalman(kf) => {
                 let e = kf.step(sample.pw_us, sample.z_nm);
-                let finite = e.tau_post_nm.is_finite()
-                    && e.tau_model_nm.is_finite()
-                    && e.x.iter().all(|v| v.is_finite());
-                Estimate {
-                    seq: sample.seq,
-                    t_sample_ns: sample.t_sample_ns,
-                    t_publish_ns: 0,
+                let torques = Torques {
                     tau_pf_nm: e.tau_post_nm,
                     x_pf: e.x,
                     x_avg: e.x,
                     tau_model_nm: e.tau_model_nm,
                     ess: f64::NAN,
-                    flags: if finite { 0 } else { estimate_flags::INVALID },
-                    kind: KIND_KALMAN,
-                }
+                };
+                estimate(sample, torques, 0, KIND_KALMAN)
             }
             Self::Paper(pf) => {
                 let e = pf.step(sample.pw_us, sample.z_nm);
-                let finite = e.tau_pf_nm.is_finite()
-                    && e.tau_model_nm.is_finite()
-                    && e.x_avg.iter().all(|v| v.is_finite());
-                Estimate {
-                    seq: sample.seq,
-                    t_sample_ns: sample.t_sample_ns,
-                    t_publish_ns: 0,
+                let torques = Torques {
                     tau_pf_nm: e.tau_pf_nm,
                     x_pf: e.x_pf,
                     x_avg: e.x_avg,
                     tau_model_nm: e.tau_model_nm,
                     ess: e.ess,
-                    flags: if finite { 0 } else { estimate_flags::INVALID },
-                    kind: KIND_PAPER,
-                }
+                };
+                estimate(sample, torques, 0, KIND_PAPER)
             }
         }
     }
 }
 
-/// The estimate before calibration: nothing is known.
-pub fn uncalibrated(sample: &Sample) -> Estimate {
+/// What an estimator says about one sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Torques {
+    tau_pf_nm: f64,
+    x_pf: Params,
+    x_avg: Params,
+    tau_model_nm: f64,
+    ess: f64,
+}
+
+/// The message for `sample`; flagged invalid if a value the controller uses is not finite.
+fn estimate(sample: &Sample, t: Torques, flags: u32, kind: u32) -> Estimate {
+    let finite = t.tau_pf_nm.is_finite()
+        && t.tau_model_nm.is_finite()
+        && t.x_avg.iter().all(|v| v.is_finite());
     Estimate {
         seq: sample.seq,
         t_sample_ns: sample.t_sample_ns,
         t_publish_ns: 0,
+        tau_pf_nm: t.tau_pf_nm,
+        x_pf: t.x_pf,
+        x_avg: t.x_avg,
+        tau_model_nm: t.tau_model_nm,
+        ess: t.ess,
+        flags: if finite {
+            flags
+        } else {
+            flags | estimate_flags::INVALID
+        },
+        kind,
+    }
+}
+
+/// The estimate before calibration: nothing is known.
+pub fn uncalibrated(sample: &Sample) -> Estimate {
+    let nan = Torques {
         tau_pf_nm: f64::NAN,
         x_pf: [f64::NAN; 4],
         x_avg: [f64::NAN; 4],
         tau_model_nm: f64::NAN,
         ess: f64::NAN,
-        flags: estimate_flags::UNCALIBRATED | estimate_flags::INVALID,
-        kind: KIND_STATIC,
-    }
+    };
+    estimate(sample, nan, estimate_flags::UNCALIBRATED, KIND_STATIC)
 }
 
 /// The calibrated model of eq. 1, unchanged over the session.
@@ -115,22 +130,14 @@ impl StaticModel {
     /// (`tau_pf - tau_model`) is zero rather than undefined.
     pub fn estimate(&self, sample: &Sample) -> Estimate {
         let tau = model::torque(&self.x, sample.pw_us);
-        let mut flags = estimate_flags::STATIC_MODEL;
-        if !tau.is_finite() {
-            flags |= estimate_flags::INVALID;
-        }
-        Estimate {
-            seq: sample.seq,
-            t_sample_ns: sample.t_sample_ns,
-            t_publish_ns: 0,
+        let t = Torques {
             tau_pf_nm: tau,
             x_pf: self.x,
             x_avg: self.x,
             tau_model_nm: tau,
             ess: f64::NAN,
-            flags,
-            kind: KIND_STATIC,
-        }
+        };
+        estimate(sample, t, estimate_flags::STATIC_MODEL, KIND_STATIC)
     }
 }
 

@@ -12,6 +12,7 @@ use fes_estimator::offline::simulate::{simulate, to_csv};
 use fes_estimator::offline::trial::Trial;
 use fes_shared::cli::CommonArgs;
 use fes_shared::config::Config;
+use fes_shared::messages::Process;
 
 mod live;
 
@@ -74,17 +75,12 @@ enum Cmd {
 fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Cmd::Live { common } => {
-            let cfg = common.load()?;
-            let _log = fes_shared::logging::init(&common.log_level, "estimator")
-                .map_err(anyhow::Error::msg)?;
-            let shutdown =
-                fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
+            let started = fes_shared::startup::start(&common, Process::Estimator)?;
             // The fitter thread starts before real-time setup so that it keeps normal scheduling
             // and never competes with the per-sample path.
             let fitter = live::Fitter::spawn();
-            let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.estimator);
-            rt.log();
-            live::run(&cfg, fitter, &rt, &shutdown)
+            let rt = started.realtime();
+            live::run(&started.cfg, fitter, &rt, &started.shutdown)
         }
         Cmd::Offline {
             input,

@@ -263,15 +263,15 @@ impl ParticleFilter {
         let l = self.history.len();
         if self.history_len == l {
             let old = self.history[self.history_next];
-            for j in 0..4 {
-                self.history_sum[j] -= old[j];
+            for (sum, o) in self.history_sum.iter_mut().zip(old) {
+                *sum -= o;
             }
         } else {
             self.history_len += 1;
         }
         self.history[self.history_next] = x_pf;
-        for j in 0..4 {
-            self.history_sum[j] += x_pf[j];
+        for (sum, x) in self.history_sum.iter_mut().zip(x_pf) {
+            *sum += x;
         }
         self.history_next = (self.history_next + 1) % l;
         let k = self.history_len as f64;
@@ -384,16 +384,16 @@ mod tests {
             let n = r.len() as f64;
             let mut m = [0.0; 4];
             for e in &xs[r] {
-                for j in 0..4 {
-                    m[j] += e.x_pf[j] / n;
+                for (mj, x) in m.iter_mut().zip(e.x_pf) {
+                    *mj += x / n;
                 }
             }
             m
         };
         for (k, range) in [(0, 0..1), (1, 0..2), (2, 0..3), (4, 2..5)] {
             let m = mean(range);
-            for j in 0..4 {
-                assert!((xs[k].x_avg[j] - m[j]).abs() < 1e-9 * m[j].abs().max(1.0));
+            for (avg, mj) in xs[k].x_avg.iter().zip(m) {
+                assert!((avg - mj).abs() < 1e-9 * mj.abs().max(1.0));
             }
         }
     }

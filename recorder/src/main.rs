@@ -3,10 +3,10 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use fes_shared::cli::CommonArgs;
+use fes_shared::messages::Process;
 
 mod live;
 
@@ -33,14 +33,9 @@ enum Cmd {
 fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Cmd::Record { common, output } => {
-            let cfg = common.load()?;
-            let _log = fes_shared::logging::init(&common.log_level, "recorder")
-                .map_err(anyhow::Error::msg)?;
-            let shutdown =
-                fes_shared::shutdown::Shutdown::install().context("install signal handlers")?;
-            let rt = fes_shared::rt::setup(&cfg.rt, &cfg.rt.recorder);
-            rt.log();
-            live::run(&cfg, &output, &rt, &shutdown)
+            let started = fes_shared::startup::start(&common, Process::Recorder)?;
+            let rt = started.realtime();
+            live::run(&started.cfg, &output, &rt, &started.shutdown)
         }
     }
 }

@@ -15,6 +15,7 @@ pub mod messages;
 pub mod model;
 pub mod rt;
 pub mod shutdown;
+pub mod startup;
 pub mod status;
 
 pub use config::Config;
