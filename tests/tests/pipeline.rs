@@ -184,14 +184,22 @@ fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behi
     // No deadline miss that the machine does not explain: each one must fall where the stall
     // probe saw the machine itself not running a thread on time.
     let t_of = |k: u64| rec.samples[k as usize].t_sample_ns;
+    // Tick k was scheduled at t0 + k * period; t0 is the earliest (least late) wake-up minus its
+    // offset. A miss is the machine's if the probe saw a stall between the tick's scheduled time
+    // (a tick still catching up after a stall is late from its schedule, not from its wake-up)
+    // and two periods after it was sensed.
+    let t0 = rec
+        .samples
+        .iter()
+        .map(|s| s.t_sample_ns - s.seq * wall_tick)
+        .min()
+        .unwrap();
     let unexplained: Vec<u64> = flagged
         .iter()
         .copied()
         .filter(|&k| {
-            let (lo, hi) = (
-                t_of(k).saturating_sub(2 * wall_tick),
-                t_of(k) + 3 * wall_tick,
-            );
+            let lo = (t0 + k * wall_tick).saturating_sub(wall_tick);
+            let hi = t_of(k) + 2 * wall_tick;
             !stalls.iter().any(|&(a, b)| a < hi && b > lo)
         })
         .collect();
