@@ -2,3 +2,4 @@
 //! tools (`ros2msg` schemas, CDR messages that are the payload's raw bytes behind a CDR header).
 
 pub mod recording;
+pub mod recover;

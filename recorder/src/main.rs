@@ -28,6 +28,14 @@ enum Cmd {
         #[arg(long)]
         output: PathBuf,
     },
+    /// Rewrite an unfinished recording (the recorder was killed) into a valid, indexed file, and
+    /// report what could not be read.
+    Recover {
+        /// The damaged or unfinished MCAP file.
+        input: PathBuf,
+        /// Where to write the recovered file (must differ from the input).
+        output: PathBuf,
+    },
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -36,6 +44,17 @@ fn run(args: Args) -> anyhow::Result<()> {
             let started = fes_shared::startup::start(&common, Process::Recorder)?;
             let rt = started.realtime();
             live::run(&started.cfg, &output, &rt, &started.shutdown)
+        }
+        Cmd::Recover { input, output } => {
+            if input == output {
+                anyhow::bail!("the output must be a new file, not the input");
+            }
+            let report = fes_recorder::recover::recover(&input, &output)?;
+            println!("{}: {report}", output.display());
+            if report.messages == 0 {
+                anyhow::bail!("nothing could be recovered from {}", input.display());
+            }
+            Ok(())
         }
     }
 }

@@ -1,0 +1,295 @@
+//! Rewrites an unfinished recording (the writer was killed) into a valid, indexed file.
+//!
+//! The recorder writes in no-seek mode and closes a chunk at every flush, so a killed file ends
+//! with whole records up to the last flush, possibly followed by a partial one. Everything that
+//! reads cleanly is copied in order (schemas, channels, messages, metadata, attachments) into a
+//! new file that is finished properly; the first unreadable record ends the copy and is reported.
+
+use std::borrow::Cow;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use mcap::read::{ChunkFlattener, Options};
+use mcap::records::Record;
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecoverError {
+    #[error("cannot read {path}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path} is not an MCAP file: {message}")]
+    NotMcap { path: PathBuf, message: String },
+    #[error("cannot write {path}")]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("writing the recovered file failed")]
+    Mcap(#[from] mcap::McapError),
+}
+
+/// What was recovered, and what was not.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RecoverReport {
+    pub messages: u64,
+    pub channels: u64,
+    pub metadata: u64,
+    pub attachments: u64,
+    /// Log time of the last recovered message (ns, wall clock).
+    pub last_log_time: Option<u64>,
+    /// The input ended properly (its data section was complete).
+    pub complete: bool,
+    /// Why reading stopped early, if it did.
+    pub damage: Option<String>,
+    /// Bytes of the input after the last good record.
+    pub lost_bytes: u64,
+}
+
+impl std::fmt::Display for RecoverReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "recovered {} messages on {} channels, {} metadata records, {} attachments",
+            self.messages, self.channels, self.metadata, self.attachments
+        )?;
+        match &self.damage {
+            None if self.complete => write!(f, "; the input was complete"),
+            None => write!(
+                f,
+                "; the input ended without its summary (writer stopped); {} bytes after the last record",
+                self.lost_bytes
+            ),
+            Some(d) => write!(
+                f,
+                "; reading stopped at damage ({d}); {} bytes after it were lost",
+                self.lost_bytes
+            ),
+        }
+    }
+}
+
+pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverError> {
+    let buf = std::fs::read(input).map_err(|source| RecoverError::Read {
+        path: input.into(),
+        source,
+    })?;
+    let not_mcap = |message: String| RecoverError::NotMcap {
+        path: input.into(),
+        message,
+    };
+    if !buf.starts_with(mcap::MAGIC) {
+        return Err(not_mcap("no MCAP magic at the start".into()));
+    }
+    let records = ChunkFlattener::new_with_options(&buf, Options::IgnoreEndMagic.into())
+        .map_err(|e| not_mcap(e.to_string()))?;
+    let file = File::create(output).map_err(|source| RecoverError::Write {
+        path: output.into(),
+        source,
+    })?;
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("ros2")
+        .library(concat!("fes-recorder recover ", env!("CARGO_PKG_VERSION")))
+        .create(BufWriter::new(file))?;
+
+    let mut report = RecoverReport::default();
+    for record in records {
+        match record {
+            Ok(Record::Schema { header, data }) => {
+                w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
+            }
+            Ok(Record::Channel(c)) => {
+                w.add_channel_with_id(
+                    c.id,
+                    c.schema_id,
+                    &c.topic,
+                    &c.message_encoding,
+                    &c.metadata,
+                )?;
+                report.channels += 1;
+            }
+            Ok(Record::Message { header, data }) => {
+                w.write_to_known_channel(&header, &data)?;
+                report.messages += 1;
+                report.last_log_time = Some(header.log_time);
+            }
+            Ok(Record::Metadata(m)) => {
+                w.write_metadata(&m)?;
+                report.metadata += 1;
+            }
+            Ok(Record::Attachment { header, data, .. }) => {
+                w.attach(&mcap::Attachment {
+                    log_time: header.log_time,
+                    create_time: header.create_time,
+                    name: header.name,
+                    media_type: header.media_type,
+                    data: Cow::Borrowed(&data),
+                })?;
+                report.attachments += 1;
+            }
+            Ok(Record::DataEnd(_)) => {
+                report.complete = true;
+                break;
+            }
+            Ok(_) => {}
+            Err(e) => {
+                report.damage = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    w.finish()?;
+    if !report.complete {
+        // What the reader could not use: everything after the last whole record it returned is
+        // not knowable exactly from the flattener, so count what a stream reader skips.
+        report.lost_bytes = lost_tail(&buf);
+    }
+    Ok(report)
+}
+
+/// Bytes after the last complete top-level record of a file.
+fn lost_tail(buf: &[u8]) -> u64 {
+    let mut pos = mcap::MAGIC.len();
+    // Each record: opcode (1 byte), length (u64 LE), body.
+    while pos + 9 <= buf.len() {
+        let len = u64::from_le_bytes(buf[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        match pos.checked_add(9).and_then(|p| p.checked_add(len)) {
+            Some(end) if end <= buf.len() => pos = end,
+            _ => break,
+        }
+    }
+    (buf.len() - pos) as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recording::Recording;
+    use fes_shared::messages::{Message, Sample};
+
+    fn dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("fes-recover-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn read_samples(path: &Path) -> Vec<Sample> {
+        let bytes = std::fs::read(path).unwrap();
+        assert!(
+            mcap::Summary::read(&bytes).unwrap().is_some(),
+            "the recovered file is indexed"
+        );
+        mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .filter(|m| m.channel.topic == "/fes/sample")
+            .map(|m| Sample::from_bytes(&m.data[4..]).unwrap())
+            .collect()
+    }
+
+    /// A recorder killed after a flush: what was flushed comes back, the open chunk is reported lost.
+    #[test]
+    fn a_killed_recording_is_recovered_up_to_its_last_flush() {
+        let d = dir("killed");
+        let (input, output) = (d.join("killed.mcap"), d.join("recovered.mcap"));
+        let mut rec = Recording::create(&input, "zstd", 0).unwrap();
+        rec.metadata("session", [("seed".to_string(), "1".to_string())].into())
+            .unwrap();
+        let mut ch = rec.add_channel::<Sample>().unwrap();
+        for k in 0..100 {
+            rec.write(
+                &mut ch,
+                &Sample {
+                    seq: k,
+                    t_publish_ns: k,
+                    ..Sample::default()
+                },
+            )
+            .unwrap();
+        }
+        rec.flush().unwrap();
+        for k in 100..150 {
+            rec.write(
+                &mut ch,
+                &Sample {
+                    seq: k,
+                    t_publish_ns: k,
+                    ..Sample::default()
+                },
+            )
+            .unwrap();
+        }
+        // SIGKILL: no finish, no further writes (forget also skips Drop's finish).
+        std::mem::forget(rec);
+
+        let report = recover(&input, &output).unwrap();
+        assert!(!report.complete);
+        assert_eq!(report.messages, 100);
+        assert_eq!(report.metadata, 1);
+        let samples = read_samples(&output);
+        assert_eq!(
+            samples.iter().map(|s| s.seq).collect::<Vec<_>>(),
+            (0..100).collect::<Vec<_>>()
+        );
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_finished_recording_comes_back_whole_and_bad_inputs_are_errors() {
+        let d = dir("finished");
+        let (input, output) = (d.join("ok.mcap"), d.join("again.mcap"));
+        let mut rec = Recording::create(&input, "zstd", 0).unwrap();
+        let mut ch = rec.add_channel::<Sample>().unwrap();
+        for k in 0..10 {
+            rec.write(
+                &mut ch,
+                &Sample {
+                    seq: k,
+                    ..Sample::default()
+                },
+            )
+            .unwrap();
+        }
+        rec.finish().unwrap();
+        let report = recover(&input, &output).unwrap();
+        assert!(report.complete && report.damage.is_none());
+        assert_eq!(read_samples(&output).len(), 10);
+
+        // Truncated in the middle of a record, flipped bytes, empty, not MCAP at all: no panic.
+        let good = std::fs::read(&input).unwrap();
+        let cases: Vec<(&str, Vec<u8>)> = vec![
+            ("truncated", good[..good.len() / 2].to_vec()),
+            ("cut in the data", good[..mcap::MAGIC.len() + 40].to_vec()),
+            (
+                "flipped",
+                good.iter()
+                    .enumerate()
+                    .map(|(i, b)| if i > 40 && i % 7 == 0 { !b } else { *b })
+                    .collect(),
+            ),
+            ("empty", vec![]),
+            ("csv", b"t_s,pw_us,z_nm\n0,0,0\n".to_vec()),
+        ];
+        for (name, bytes) in cases {
+            let bad = d.join(format!("{name}.mcap"));
+            std::fs::write(&bad, bytes).unwrap();
+            let out = d.join(format!("{name}-out.mcap"));
+            match recover(&bad, &out) {
+                Ok(r) => {
+                    assert!(r.messages <= 10, "{name}: {r}");
+                    assert_eq!(
+                        read_samples(&out).len() as u64,
+                        r.messages,
+                        "{name}: the output holds what the report says"
+                    );
+                }
+                Err(e) => assert!(matches!(e, RecoverError::NotMcap { .. }), "{name}: {e}"),
+            }
+        }
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+}
