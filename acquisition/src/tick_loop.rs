@@ -61,96 +61,107 @@ pub fn run(
     let mut last_latency_ns = 0u64;
     let t0 = monotonic_ns() + START_DELAY_NS;
 
-    let result = (|| -> anyhow::Result<()> {
-        for k in 0u64.. {
-            let scheduled = t0 + k * period;
-            sleep_until(scheduled);
-            let wake = monotonic_ns();
-            if shutdown.requested() {
-                break;
-            }
-            latency.record(Hop::TickJitter, wake - scheduled);
+    // The loop runs under catch_unwind so that even a panic in it (a bug) reaches the line that
+    // turns stimulation off before the process goes down.
+    let result =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> anyhow::Result<()> {
+            for k in 0u64.. {
+                let scheduled = t0 + k * period;
+                sleep_until(scheduled);
+                let wake = monotonic_ns();
+                if shutdown.requested() {
+                    break;
+                }
+                latency.record(Hop::TickJitter, wake - scheduled);
 
-            let reading = device.read().context("device read")?;
-            if !interlock.sensor_plausible(&reading) && applied.pw_us > 0.0 {
-                // Do not wait for the controller: stop now; the interlock flags it below.
-                device
-                    .apply(Drive::default())
-                    .context("device: stop on sensor fault")?;
-                applied.pw_us = 0.0;
-            }
-            let t = arm.torques(&reading);
-            let mut flags = simulated | state_flags;
-            if applied.pw_us > 0.0 {
-                flags |= sample_flags::STIMULATING;
-            }
-            let sample = Sample {
-                seq: k,
-                t_sample_ns: wake,
-                t_publish_ns: 0,
-                pw_us: applied.pw_us,
-                elbow_rad: reading.elbow_rad,
-                sea_deflection_rad: reading.sea_deflection_rad,
-                tau_g_nm: t.tau_g_nm,
-                tau_a_nm: t.tau_a_nm,
-                z_nm: t.z_nm,
-                motor_nm: applied.motor_nm,
-                tau_fes_true_nm: reading.tau_fes_true_nm,
-                command_latency_ns: last_latency_ns,
-                flags,
-                trip_reason: reason as u32,
-            };
-            let t_pub = samples.publish(sample)?;
-            latency.record(Hop::Compute, t_pub - wake);
+                let reading = device.read().context("device read")?;
+                if !interlock.sensor_plausible(&reading) && applied.pw_us > 0.0 {
+                    // Do not wait for the controller: stop now; the interlock flags it below.
+                    device
+                        .apply(Drive::default())
+                        .context("device: stop on sensor fault")?;
+                    applied.pw_us = 0.0;
+                }
+                let t = arm.torques(&reading);
+                let mut flags = simulated | state_flags;
+                if applied.pw_us > 0.0 {
+                    flags |= sample_flags::STIMULATING;
+                }
+                let sample = Sample {
+                    seq: k,
+                    t_sample_ns: wake,
+                    t_publish_ns: 0,
+                    pw_us: applied.pw_us,
+                    elbow_rad: reading.elbow_rad,
+                    sea_deflection_rad: reading.sea_deflection_rad,
+                    tau_g_nm: t.tau_g_nm,
+                    tau_a_nm: t.tau_a_nm,
+                    z_nm: t.z_nm,
+                    motor_nm: applied.motor_nm,
+                    tau_fes_true_nm: reading.tau_fes_true_nm,
+                    command_latency_ns: last_latency_ns,
+                    flags,
+                    trip_reason: reason as u32,
+                };
+                let t_pub = samples.publish(sample)?;
+                latency.record(Hop::Compute, t_pub - wake);
 
-            // Command k is due before tick k+1. If the OS woke us late, the chain still gets half
-            // a period to answer, so a stall costs the ticks it covers and no more.
-            let deadline = scheduled + period;
-            let late_wakeup = wake - scheduled > period / 2;
-            if late_wakeup {
-                counters.late_wakeups += 1;
-            }
-            let command = wait_for_command(&commands, k, deadline.max(wake + period / 2))?;
-            let now = monotonic_ns();
-            state_flags = 0;
-            last_latency_ns = 0;
-            if let Some((c, arrived)) = &command {
-                last_latency_ns = arrived.saturating_sub(c.t_sample_ns);
-                latency.record(Hop::EndToEnd, last_latency_ns);
-            }
-            if command
-                .as_ref()
-                .is_none_or(|(_, arrived)| *arrived > deadline)
-            {
-                counters.deadline_misses += 1;
-                state_flags |= sample_flags::DEADLINE_MISSED;
-            }
+                // Command k is due before tick k+1. If the OS woke us late, the chain still gets half
+                // a period to answer, so a stall costs the ticks it covers and no more.
+                let deadline = scheduled + period;
+                let late_wakeup = wake - scheduled > period / 2;
+                if late_wakeup {
+                    counters.late_wakeups += 1;
+                }
+                let command = wait_for_command(&commands, k, deadline.max(wake + period / 2))?;
+                let now = monotonic_ns();
+                state_flags = 0;
+                last_latency_ns = 0;
+                if let Some((c, arrived)) = &command {
+                    last_latency_ns = arrived.saturating_sub(c.t_sample_ns);
+                    latency.record(Hop::EndToEnd, last_latency_ns);
+                }
+                if command
+                    .as_ref()
+                    .is_none_or(|(_, arrived)| *arrived > deadline)
+                {
+                    counters.deadline_misses += 1;
+                    state_flags |= sample_flags::DEADLINE_MISSED;
+                }
 
-            let verdict = interlock.step(now, command.as_ref().map(|(c, _)| c), &reading);
-            device.apply(verdict.drive).context("device write")?;
-            if verdict.newly_tripped {
-                warn!(
-                    "interlock tripped at tick {k}: {}; stimulation off",
-                    verdict.reason.describe()
-                );
-            } else if reason != Reason::None && verdict.reason == Reason::None {
-                info!("interlock armed at tick {k}: valid commands");
+                let verdict = interlock.step(now, command.as_ref().map(|(c, _)| c), &reading);
+                device.apply(verdict.drive).context("device write")?;
+                if verdict.newly_tripped {
+                    warn!(
+                        "interlock tripped at tick {k}: {}; stimulation off",
+                        verdict.reason.describe()
+                    );
+                } else if reason != Reason::None && verdict.reason == Reason::None {
+                    info!("interlock armed at tick {k}: valid commands");
+                }
+                applied = verdict.drive;
+                reason = verdict.reason;
+                state_flags |= verdict.flags;
+
+                counters.seq = k;
+                counters.t_sample_ns = wake;
+                counters.ticks = k + 1;
+                counters.interlock_trips = interlock.trips();
+                status.tick(now, &counters, &latency)?;
             }
-            applied = verdict.drive;
-            reason = verdict.reason;
-            state_flags |= verdict.flags;
+            Ok(())
+        }));
 
-            counters.seq = k;
-            counters.t_sample_ns = wake;
-            counters.ticks = k + 1;
-            counters.interlock_trips = interlock.trips();
-            status.tick(now, &counters, &latency)?;
-        }
-        Ok(())
-    })();
-
-    // Rule 4: stimulation off before anything else shuts down, also after an error.
+    // Rule 4: stimulation off before anything else shuts down, also after an error or a panic.
     let off = device.apply(interlock.shutdown());
+    let result = match result {
+        Ok(r) => r,
+        Err(panic) => {
+            // Stimulation is off (or the device is beyond reach); report the bug itself.
+            drop(off);
+            std::panic::resume_unwind(panic);
+        }
+    };
     info!(
         "stimulation off; {} ticks, {} deadline misses, {} late wake-ups, {} interlock trips",
         counters.ticks, counters.deadline_misses, counters.late_wakeups, counters.interlock_trips
