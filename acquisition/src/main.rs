@@ -42,11 +42,5 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("fes-acquisition: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    fes_shared::cli::exit_code("fes-acquisition", run(Args::parse()))
 }

@@ -329,13 +329,7 @@ fn run_pipeline(
         .iter()
         .map(|e| (e.seq, e.t_publish_ns))
         .collect();
-    let final_of = |p: Process| {
-        rec.statuses
-            .iter()
-            .rev()
-            .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
-            .copied()
-    };
+    let final_of = |p: Process| rec.final_status(p);
     let acq = final_of(Process::Acquisition).context("no final status from acquisition")?;
     Ok(PipelineRun {
         e2e: histogram(
@@ -547,11 +541,5 @@ fn main() -> ExitCode {
             out,
         } => chain::run_node(&role, &namespace, wall_tick_ns, ticks, rt, &out),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("fes-bench: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    fes_shared::cli::exit_code("fes-bench", result)
 }

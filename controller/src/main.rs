@@ -34,11 +34,5 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("fes-controller: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    fes_shared::cli::exit_code("fes-controller", run(Args::parse()))
 }

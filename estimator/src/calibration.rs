@@ -91,8 +91,10 @@ impl Calibrator {
             self.stimulating = false;
             self.completed += 1;
             if self.completed == self.stimulations_per_cycle {
+                // The next cycle gets the same room, allocated here once, not while collecting.
+                let room = Vec::with_capacity(self.points.capacity());
                 let data = CycleData {
-                    points: std::mem::take(&mut self.points),
+                    points: std::mem::replace(&mut self.points, room),
                     first_seq: self.first_seq.take().unwrap_or(seq),
                     last_seq: self.last_seq,
                 };

@@ -145,11 +145,5 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("fes-estimator: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    fes_shared::cli::exit_code("fes-estimator", run(Args::parse()))
 }

@@ -60,11 +60,5 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("fes-recorder: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    fes_shared::cli::exit_code("fes-recorder", run(Args::parse()))
 }

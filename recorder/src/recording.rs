@@ -103,10 +103,6 @@ impl Recording {
         })
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     /// Adds the schema and channel of one payload type.
     pub fn add_channel<M: Message>(&mut self) -> Result<Channel<M>> {
         let schema = self

@@ -28,3 +28,18 @@ impl CommonArgs {
         Ok(cfg)
     }
 }
+
+/// The one place a binary turns its result into an exit code: the error and its causes on one
+/// line of stderr, prefixed with the program's name.
+pub fn exit_code<E: std::fmt::Display>(
+    program: &str,
+    result: Result<(), E>,
+) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{program}: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

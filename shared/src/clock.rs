@@ -3,7 +3,7 @@
 //! Every header stamp comes from here, in every process, so stamps from different processes can
 //! be subtracted. Wall-clock time is only used to label recordings.
 
-use rustix::thread::{ClockId, NanosleepRelativeResult};
+use rustix::thread::ClockId;
 use rustix::time::{Timespec, clock_gettime};
 
 /// Nanoseconds per millisecond.
@@ -39,16 +39,6 @@ pub fn sleep_until(deadline_ns: u64) {
     };
     // Interrupted by a signal: return early; the caller's loop checks its shutdown flag.
     let _ = rustix::thread::clock_nanosleep_absolute(ClockId::Monotonic, &ts);
-}
-
-/// Sleeps for `ns` nanoseconds (used outside the loop only).
-pub fn sleep_ns(ns: u64) {
-    let ts = Timespec {
-        tv_sec: (ns / 1_000_000_000) as i64,
-        tv_nsec: (ns % 1_000_000_000) as i64,
-    };
-    let _: NanosleepRelativeResult =
-        rustix::thread::clock_nanosleep_relative(ClockId::Monotonic, &ts);
 }
 
 /// Offset that turns a monotonic stamp into wall-clock time: `wall = mono + offset`.

@@ -94,10 +94,6 @@ impl Ipc {
         })
     }
 
-    pub fn node(&self) -> &Node<ipc::Service> {
-        &self.node
-    }
-
     fn service_name<M: Message>(&self) -> Result<ServiceName, IpcError> {
         ServiceName::new(&service_name(&self.namespace, M::TOPIC)).map_err(err("service name"))
     }

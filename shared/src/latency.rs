@@ -118,10 +118,6 @@ impl Latency {
         self.hists[hop as usize].saturating_record(ns.max(1));
     }
 
-    pub fn histogram(&self, hop: Hop) -> &Histogram<u64> {
-        &self.hists[hop as usize]
-    }
-
     pub fn percentiles(&self, hop: Hop) -> Percentiles {
         let h = &self.hists[hop as usize];
         if h.is_empty() {

@@ -10,7 +10,9 @@ use std::time::{Duration, Instant};
 
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::ipc::file_prefix;
-use fes_shared::messages::{Calibration, Command as Cmd, Estimate, Message, Sample, Status};
+use fes_shared::messages::{
+    Calibration, Command as Cmd, Estimate, Message, Process, Sample, Status, status_flags,
+};
 
 /// Serialises the tests that run a whole pipeline: one pipeline's real-time processes would
 /// otherwise preempt another's on a two-core machine, and "no deadline misses" is a claim about a
@@ -271,6 +273,17 @@ pub struct Decoded {
     pub calibrations: Vec<Calibration>,
     pub statuses: Vec<Status>,
     pub summary_present: bool,
+}
+
+impl Decoded {
+    /// The final status (sent at a clean exit) of process `p`, if it sent one.
+    pub fn final_status(&self, p: Process) -> Option<Status> {
+        self.statuses
+            .iter()
+            .rev()
+            .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
+            .copied()
+    }
 }
 
 fn decode<M: Message>(data: &[u8], out: &mut Vec<M>) {

@@ -11,7 +11,7 @@ use fes_estimator::estimate::KIND_PAPER;
 use fes_estimator::offline::evaluate::calibrate;
 use fes_estimator::offline::trial::Trial;
 use fes_shared::config::{Config, TICK_NS};
-use fes_shared::messages::{Process, sample_flags, status_flags};
+use fes_shared::messages::{Process, sample_flags};
 use fes_tests::{Launch, Namespace, StallProbe, read_recording, write_config};
 
 /// One whole cycle of the default protocol (four stimulations, 64.4 s of session) plus its
@@ -164,19 +164,12 @@ fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behi
     // Every process sent a final status; acquisition's counts match the recorded flags.
     for p in Process::ALL {
         assert!(
-            rec.statuses
-                .iter()
-                .any(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0),
+            rec.final_status(p).is_some(),
             "{} sent no final status",
             p.name()
         );
     }
-    let acq = rec
-        .statuses
-        .iter()
-        .rev()
-        .find(|s| s.process == Process::Acquisition as u32)
-        .unwrap();
+    let acq = rec.final_status(Process::Acquisition).unwrap();
     assert_eq!(acq.ticks, n);
     let flagged: Vec<u64> = rec
         .samples
@@ -289,9 +282,7 @@ fn sigterm_to_the_launcher_stops_the_session_safely_and_finishes_the_recording()
     // The estimator and the controller were still running when acquisition stopped: they
     // answered its last sample.
     let final_ticks = |p: Process| {
-        rec.statuses
-            .iter()
-            .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
+        rec.final_status(p)
             .map(|s| s.ticks)
             .unwrap_or_else(|| panic!("no final status from {}", p.name()))
     };
