@@ -27,7 +27,8 @@ pub fn run(
     rt: &RtReport,
     shutdown: &Shutdown,
 ) -> anyhow::Result<()> {
-    let ipc = Ipc::open("acquisition", &cfg.session.namespace)?;
+    let ipc = Ipc::open("acquisition", &cfg.session.namespace)?
+        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
     let samples = ipc.publisher::<Sample>()?;
     let commands = ipc.subscriber::<Command>()?;
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
@@ -191,6 +192,6 @@ fn wait_for_command(
         if now >= until_ns {
             return Ok(None);
         }
-        commands.wait(Duration::from_nanos(until_ns - now))?;
+        commands.wait_answer(Duration::from_nanos(until_ns - now))?;
     }
 }

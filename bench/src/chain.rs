@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use fes_shared::clock::{monotonic_ns, process_cpu_ns, sleep_until};
-use fes_shared::config::Rt;
+use fes_shared::config::{Rt, WakeMode};
 use fes_shared::ipc::Ipc;
 use fes_shared::latency::Latency;
 use fes_shared::messages::{Command, Estimate, Process, Sample};
@@ -60,11 +60,13 @@ pub fn run_node(
     wall_tick_ns: u64,
     ticks: u64,
     rt: bool,
+    wake: WakeMode,
     out: &Path,
 ) -> anyhow::Result<()> {
     let shutdown = Shutdown::install()?;
     let rt_cfg = Rt {
         enabled: rt,
+        wake,
         ..Rt::default()
     };
     let (process, prt) = match role {
@@ -73,7 +75,7 @@ pub fn run_node(
         _ => (Process::Controller, &rt_cfg.controller),
     };
     let report = fes_shared::rt::setup(&rt_cfg, prt);
-    let ipc = Ipc::open(&format!("chain_{role}"), namespace)?;
+    let ipc = Ipc::open(&format!("chain_{role}"), namespace)?.with_wake(rt_cfg.wake(wall_tick_ns));
     let start = monotonic_ns();
     let mut r = NodeResult {
         latencies_ns: Vec::with_capacity(ticks as usize + 16),
@@ -114,7 +116,7 @@ pub fn run_node(
                     if got.is_some() || now >= until {
                         break;
                     }
-                    commands.wait(Duration::from_nanos(until - now))?;
+                    commands.wait_answer(Duration::from_nanos(until - now))?;
                 }
                 match got {
                     Some(t) if t <= deadline => r.latencies_ns.push(t - wake),

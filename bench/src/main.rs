@@ -14,7 +14,7 @@ use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use fes_shared::config::TICK_NS;
+use fes_shared::config::{TICK_NS, WakeMode};
 use fes_shared::ipc::Ipc;
 use fes_shared::messages::{Process, Status, status_flags};
 use fes_tests::{Namespace, read_recording};
@@ -50,6 +50,10 @@ enum Cmd {
         /// A CPU hog on every core during both runs.
         #[arg(long)]
         stress: bool,
+        /// How every process waits for its next message, in both runs: block on the event, or
+        /// poll for `rt.spin_us` (200 us) first.
+        #[arg(long, value_enum, default_value_t = WakeMode::Event)]
+        wake: WakeMode,
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
@@ -67,6 +71,8 @@ enum Cmd {
         ticks: u64,
         #[arg(long)]
         rt: bool,
+        #[arg(long, value_enum)]
+        wake: WakeMode,
         #[arg(long)]
         out: PathBuf,
     },
@@ -214,6 +220,7 @@ fn run_baseline(
     wall_tick_ns: u64,
     ticks: u64,
     rt: bool,
+    wake: WakeMode,
 ) -> anyhow::Result<Baseline> {
     let me = std::env::current_exe()?;
     let ipc = Ipc::open("bench", &ns.name)?;
@@ -233,6 +240,7 @@ fn run_baseline(
             &ticks.to_string(),
         ]);
         cmd.args(["--out", out.to_str().context("out path is not UTF-8")?]);
+        cmd.args(["--wake", &wake.to_string()]);
         if rt {
             cmd.arg("--rt");
         }
@@ -290,12 +298,13 @@ fn run_pipeline(
     rate: f64,
     duration: f64,
     rt: bool,
+    wake: WakeMode,
 ) -> anyhow::Result<PipelineRun> {
     let config = out.join("bench.toml");
     std::fs::write(
         &config,
         format!(
-            "[device]\ntime_scale = {}\n\n[rt]\nenabled = {rt}\n",
+            "[device]\ntime_scale = {}\n\n[rt]\nenabled = {rt}\nwake = \"{wake}\"\n",
             rate / 100.0
         ),
     )?;
@@ -372,6 +381,7 @@ struct Report {
     duration_s: f64,
     rt: bool,
     stress: bool,
+    wake: WakeMode,
     ticks: u64,
     deadline_misses: u64,
     late_wakeups: u64,
@@ -397,6 +407,7 @@ fn latency(
     out: &Path,
     rt: bool,
     stress: bool,
+    wake: WakeMode,
     json: bool,
 ) -> anyhow::Result<()> {
     anyhow::ensure!(
@@ -409,7 +420,7 @@ fn latency(
         .duration_since(std::time::UNIX_EPOCH)?
         .as_secs();
     let run_dir = out.join(format!(
-        "{stamp}-{rate}hz{}{}",
+        "{stamp}-{rate}hz{}{}-{wake}",
         if rt { "-rt" } else { "" },
         if stress { "-stress" } else { "" }
     ));
@@ -420,10 +431,10 @@ fn latency(
 
     eprintln!("baseline chain: {ticks} ticks at {rate} Hz ...");
     let bns = Namespace::new("benchb");
-    let base = run_baseline(&bns, &bdir, wall_tick_ns, ticks, rt)?;
+    let base = run_baseline(&bns, &bdir, wall_tick_ns, ticks, rt, wake)?;
     eprintln!("pipeline: {duration} s at {rate} Hz ...");
     let pns = Namespace::new("benchp");
-    let pipe = run_pipeline(&pns, &pdir, rate, duration, rt)?;
+    let pipe = run_pipeline(&pns, &pdir, rate, duration, rt, wake)?;
 
     for (name, h) in [
         ("baseline_e2e", &base.e2e),
@@ -441,6 +452,7 @@ fn latency(
         duration_s: duration,
         rt,
         stress,
+        wake,
         ticks: pipe.ticks,
         deadline_misses: pipe.misses,
         late_wakeups: pipe.late_wakeups,
@@ -469,8 +481,8 @@ fn latency(
 
 fn print_table(r: &Report, dir: &Path) {
     println!(
-        "\n{} Hz, {} s each, rt {}, stress {}",
-        r.rate_hz, r.duration_s, r.rt, r.stress
+        "\n{} Hz, {} s each, rt {}, stress {}, wake {}",
+        r.rate_hz, r.duration_s, r.rt, r.stress, r.wake
     );
     println!(
         "{:<30} {:>8} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
@@ -530,16 +542,18 @@ fn main() -> ExitCode {
             out,
             rt,
             stress,
+            wake,
             json,
-        } => latency(duration, rate, &out, rt, stress, json),
+        } => latency(duration, rate, &out, rt, stress, wake, json),
         Cmd::ChainNode {
             role,
             namespace,
             wall_tick_ns,
             ticks,
             rt,
+            wake,
             out,
-        } => chain::run_node(&role, &namespace, wall_tick_ns, ticks, rt, &out),
+        } => chain::run_node(&role, &namespace, wall_tick_ns, ticks, rt, wake, &out),
     };
     fes_shared::cli::exit_code("fes-bench", result)
 }

@@ -19,7 +19,8 @@ use fes_shared::status::{Counters, StatusReporter};
 const IDLE_WAIT: Duration = Duration::from_millis(100);
 
 pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
-    let ipc = Ipc::open("controller", &cfg.session.namespace)?;
+    let ipc = Ipc::open("controller", &cfg.session.namespace)?
+        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
     let samples = ipc.subscriber::<Sample>()?;
     let estimates = ipc.subscriber::<Estimate>()?;
     let commands = ipc.publisher::<Command>()?;
@@ -45,7 +46,19 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
             ),
             None => IDLE_WAIT,
         };
-        wait_any(&[samples.listener(), estimates.listener()], timeout)?;
+        wait_any(
+            &[samples.listener(), estimates.listener()],
+            timeout,
+            ipc.wake(),
+            // Only the estimate is on the critical path (the sample always comes first): with a
+            // sample pending its estimate is due now, else when the next estimate is. Spinning
+            // for samples too would put three spinners on a two-core machine.
+            if pending.is_some() {
+                None
+            } else {
+                estimates.next_due_ns()
+            },
+        )?;
         let woke = monotonic_ns();
         samples.clear_wakeups();
         estimates.clear_wakeups();

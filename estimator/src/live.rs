@@ -49,7 +49,8 @@ impl Fitter {
 }
 
 pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
-    let ipc = Ipc::open("estimator", &cfg.session.namespace)?;
+    let ipc = Ipc::open("estimator", &cfg.session.namespace)?
+        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
     let samples = ipc.subscriber::<Sample>()?;
     let estimates = ipc.publisher::<Estimate>()?;
     let calibrations = ipc.publisher::<Calibration>()?;

@@ -89,6 +89,10 @@ pub struct Rt {
     pub enabled: bool,
     /// Lock all memory (mlockall) so page faults cannot stall the loop.
     pub mlockall: bool,
+    /// How the pipeline waits for its next message: block on the event, or spin first.
+    pub wake: WakeMode,
+    /// In `hybrid` wake-up, how long to poll before blocking (us).
+    pub spin_us: f64,
     pub acquisition: ProcessRt,
     pub estimator: ProcessRt,
     pub controller: ProcessRt,
@@ -100,6 +104,8 @@ impl Default for Rt {
         Self {
             enabled: true,
             mlockall: true,
+            wake: WakeMode::Event,
+            spin_us: 200.0,
             acquisition: ProcessRt {
                 priority: 80,
                 cpu: None,
@@ -115,6 +121,39 @@ impl Default for Rt {
             recorder: ProcessRt {
                 priority: 10,
                 cpu: None,
+            },
+        }
+    }
+}
+
+/// See [`Rt::wake`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum WakeMode {
+    /// Block until the event arrives.
+    #[default]
+    Event,
+    /// Poll for `spin_us`, then block: lower wake-up latency for a core's worth of polling.
+    Hybrid,
+}
+
+impl std::fmt::Display for WakeMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Event => "event",
+            Self::Hybrid => "hybrid",
+        })
+    }
+}
+
+impl Rt {
+    /// The wake-up of every subscriber, for messages every `period_ns` of wall time.
+    pub fn wake(&self, period_ns: u64) -> crate::ipc::Wake {
+        match self.wake {
+            WakeMode::Event => crate::ipc::Wake::Event,
+            WakeMode::Hybrid => crate::ipc::Wake::Hybrid {
+                spin: std::time::Duration::from_nanos((self.spin_us * 1e3) as u64),
+                period_ns,
             },
         }
     }
@@ -443,6 +482,8 @@ impl Config {
                 format!("'{ns}' must be 1-32 characters of [A-Za-z0-9_-]"),
             ));
         }
+
+        positive_at_most("rt.spin_us", self.rt.spin_us, 5000.0)?;
 
         let s = &self.safety;
         positive_at_most("safety.pw_max_us", s.pw_max_us, HARD_PW_LIMIT_US)?;

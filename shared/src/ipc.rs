@@ -74,6 +74,20 @@ pub fn service_name(namespace: &str, topic: &str) -> String {
 pub struct Ipc {
     node: Node<ipc::Service>,
     namespace: String,
+    wake: Wake,
+}
+
+/// How a process sleeps until its next message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Wake {
+    /// Block on the listener until the event arrives: no CPU while waiting.
+    #[default]
+    Event,
+    /// Poll without blocking for `spin`, then block. Saves the scheduler's wake-up (tens of us,
+    /// more on a VM) for machines with a core to spare. A wait for a periodic message (every
+    /// `period_ns`) blocks until `spin / 2` before it is due and spins from there; any other
+    /// wait (an answer to what this process just sent) spins at once.
+    Hybrid { spin: Duration, period_ns: u64 },
 }
 
 impl Ipc {
@@ -91,7 +105,19 @@ impl Ipc {
         Ok(Self {
             node,
             namespace: namespace.to_owned(),
+            wake: Wake::Event,
         })
+    }
+
+    /// Sets how the subscribers created from now on wait.
+    pub fn with_wake(mut self, wake: Wake) -> Self {
+        self.wake = wake;
+        self
+    }
+
+    /// How this process's subscribers wait.
+    pub fn wake(&self) -> Wake {
+        self.wake
     }
 
     fn service_name<M: Message>(&self) -> Result<ServiceName, IpcError> {
@@ -152,6 +178,8 @@ impl Ipc {
         Ok(Sub {
             port,
             listener: Some(listener),
+            wake: self.wake,
+            last_publish_ns: Default::default(),
         })
     }
 
@@ -167,6 +195,8 @@ impl Ipc {
         Ok(Sub {
             port,
             listener: None,
+            wake: self.wake,
+            last_publish_ns: Default::default(),
         })
     }
 }
@@ -208,12 +238,29 @@ impl<M: Message> Pub<M> {
 pub struct Sub<M: Message> {
     port: Subscriber<ipc::Service, M, ()>,
     listener: Option<Listener<ipc::Service>>,
+    wake: Wake,
+    /// Publish stamp of the last message received, from which the next one is expected.
+    last_publish_ns: std::cell::Cell<u64>,
 }
 
 impl<M: Message> Sub<M> {
     /// The next queued message, copied out of shared memory.
     pub fn try_recv(&self) -> Result<Option<M>, IpcError> {
-        Ok(self.port.receive().map_err(err("receive"))?.map(|s| *s))
+        let msg = self.port.receive().map_err(err("receive"))?.map(|s| *s);
+        if let Some(m) = &msg {
+            self.last_publish_ns.set(m.t_publish_ns());
+        }
+        Ok(msg)
+    }
+
+    /// When the next message of this periodic topic is due (monotonic ns), if known.
+    pub fn next_due_ns(&self) -> Option<u64> {
+        match (self.wake, self.last_publish_ns.get()) {
+            (Wake::Hybrid { period_ns, .. }, last) if period_ns > 0 && last > 0 => {
+                Some(last + period_ns)
+            }
+            _ => None,
+        }
     }
 
     /// The listener to attach to a WaitSet (None for polled subscribers).
@@ -229,16 +276,25 @@ impl<M: Message> Sub<M> {
     }
 
     /// Sleeps until a wake-up arrives or `timeout` passes (immediately if polled), then consumes
-    /// the wake-ups.
+    /// the wake-ups. The next periodic message is expected at [`Self::next_due_ns`].
     pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
-        wait_any(&[self.listener()], timeout)?;
+        wait_any(&[self.listener()], timeout, self.wake, self.next_due_ns())?;
+        self.clear_wakeups();
+        Ok(())
+    }
+
+    /// Like [`Self::wait`] for an answer to what this process just sent: in hybrid wake-up it
+    /// spins at once.
+    pub fn wait_answer(&self, timeout: Duration) -> Result<(), IpcError> {
+        wait_any(&[self.listener()], timeout, self.wake, None)?;
         self.clear_wakeups();
         Ok(())
     }
 }
 
 /// Sleeps until any of `listeners` has a wake-up pending, `timeout` passes, or a signal arrives.
-/// It does not consume the wake-ups (see [`Sub::clear_wakeups`]).
+/// It does not consume the wake-ups (see [`Sub::clear_wakeups`]). In hybrid wake-up the spin
+/// starts `spin / 2` before `due_ns` (monotonic) if given and ahead, else at once.
 ///
 /// The timeout is exact to the microsecond. iceoryx2's own `timed_wait` rests on `SO_RCVTIMEO`,
 /// which the kernel rounds up to a jiffy (4 ms at HZ=250), and its WaitSet on `epoll_wait`, which
@@ -246,8 +302,32 @@ impl<M: Message> Sub<M> {
 pub fn wait_any(
     listeners: &[Option<&Listener<ipc::Service>>],
     timeout: Duration,
+    wake: Wake,
+    due_ns: Option<u64>,
 ) -> Result<(), IpcError> {
-    fd_wait::poll_readable(listeners, timeout).map_err(err("poll listeners"))
+    let poll = |t| fd_wait::poll_readable(listeners, t).map_err(err("poll listeners"));
+    let Wake::Hybrid { spin, .. } = wake else {
+        poll(timeout)?;
+        return Ok(());
+    };
+    let start = monotonic_ns();
+    let end = start + timeout.as_nanos() as u64;
+    let spin_ns = spin.as_nanos() as u64;
+    let spin_from = due_ns
+        .map_or(start, |d| d.saturating_sub(spin_ns / 2))
+        .min(end);
+    if spin_from > start && poll(Duration::from_nanos(spin_from - start))? {
+        return Ok(());
+    }
+    let spin_end = (monotonic_ns() + spin_ns).min(end);
+    while monotonic_ns() < spin_end {
+        if poll(Duration::ZERO)? {
+            return Ok(());
+        }
+        std::hint::spin_loop();
+    }
+    poll(Duration::from_nanos(end.saturating_sub(monotonic_ns())))?;
+    Ok(())
 }
 
 #[allow(unsafe_code)]
@@ -267,11 +347,12 @@ mod fd_wait {
         unsafe { BorrowedFd::borrow_raw(l.file_descriptor().native_handle()) }
     }
 
-    /// Polls one or two listeners (the most any process waits on at once).
+    /// Polls one or two listeners (the most any process waits on at once); true if one is
+    /// readable.
     pub fn poll_readable(
         listeners: &[Option<&Listener<ipc::Service>>],
         timeout: Duration,
-    ) -> Result<(), Errno> {
+    ) -> Result<bool, Errno> {
         let ts = Timespec {
             tv_sec: timeout.as_secs() as i64,
             tv_nsec: timeout.subsec_nanos() as i64,
@@ -280,7 +361,7 @@ mod fd_wait {
         let result = match (present.next(), present.next()) {
             (None, _) => {
                 std::thread::sleep(timeout);
-                return Ok(());
+                return Ok(false);
             }
             (Some(a), None) => {
                 let fa = fd(a);
@@ -299,7 +380,8 @@ mod fd_wait {
             }
         };
         match result {
-            Ok(_) | Err(Errno::INTR) => Ok(()),
+            Ok(n) => Ok(n > 0),
+            Err(Errno::INTR) => Ok(false),
             Err(e) => Err(e),
         }
     }
