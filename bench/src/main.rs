@@ -14,8 +14,10 @@ use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
+use fes_recorder::figures::{self, Figure, Panel, Series, XAxis, percentile_points};
 use fes_shared::config::{TICK_NS, WakeMode};
 use fes_shared::ipc::Ipc;
+use fes_shared::latency::percentile_distribution;
 use fes_shared::messages::{Process, Status, status_flags};
 use fes_tests::{Namespace, read_recording};
 
@@ -117,35 +119,9 @@ fn pct(h: &Histogram<u64>) -> Pct {
     }
 }
 
-/// HdrHistogram's percentile-distribution format (what its plotter reads), values in us.
 fn write_hgrm(path: &Path, h: &Histogram<u64>) -> anyhow::Result<()> {
-    let mut s = String::from("       Value     Percentile TotalCount 1/(1-Percentile)\n\n");
-    for v in h.iter_quantiles(1) {
-        let p = v.quantile_iterated_to();
-        let inv = if p < 1.0 {
-            format!("{:.2}", 1.0 / (1.0 - p))
-        } else {
-            "inf".into()
-        };
-        s += &format!(
-            "{:12.3} {:14.12} {:10} {:>14}\n",
-            v.value_iterated_to() as f64 / 1000.0,
-            p,
-            v.count_since_last_iteration(),
-            inv
-        );
-    }
-    s += &format!(
-        "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]\n",
-        h.mean() / 1000.0,
-        h.stdev() / 1000.0
-    );
-    s += &format!(
-        "#[Max     = {:12.3}, Total count    = {:12}]\n",
-        h.max() as f64 / 1000.0,
-        h.len()
-    );
-    std::fs::write(path, s).with_context(|| format!("write {}", path.display()))
+    std::fs::write(path, percentile_distribution(h))
+        .with_context(|| format!("write {}", path.display()))
 }
 
 /// Busy threads on every core until dropped.
@@ -446,6 +422,27 @@ fn latency(
     ] {
         write_hgrm(&run_dir.join(format!("{name}.hgrm")), h)?;
     }
+    let title = format!(
+        "Latency by percentile, {rate} Hz, {duration} s, rt {rt}, stress {stress}, wake {wake}"
+    );
+    let mut panel = Panel::new("percentile", "latency (us)");
+    panel.x_axis = XAxis::Percentile;
+    panel.y_log = true;
+    for (label, h) in [
+        ("pipeline end-to-end", &pipe.e2e),
+        ("baseline end-to-end", &base.e2e),
+        ("pipeline sample -> estimate", &pipe.sample_to_estimate),
+        ("pipeline estimate -> command", &pipe.estimate_to_command),
+    ] {
+        panel.series.push(Series::line(label, percentile_points(h)));
+    }
+    figures::write(
+        &Figure {
+            title,
+            panels: vec![panel],
+        },
+        &run_dir.join("percentiles"),
+    )?;
     let (e2e, bl) = (pct(&pipe.e2e), pct(&base.e2e));
     let report = Report {
         rate_hz: rate,

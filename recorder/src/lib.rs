@@ -1,5 +1,6 @@
 //! Recorder: one MCAP file per session with every topic, readable by Foxglove and the ROS 2 MCAP
 //! tools (`ros2msg` schemas, CDR messages that are the payload's raw bytes behind a CDR header).
 
+pub mod figures;
 pub mod recording;
 pub mod recover;
