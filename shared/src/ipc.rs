@@ -27,12 +27,13 @@ pub struct IpcError {
     pub source: Box<dyn std::error::Error + Send + Sync>,
 }
 
-fn err<E: std::error::Error + Send + Sync + 'static>(
-    context: impl Into<String>,
+/// The error mapper of a call. The context is turned into a String only when the call fails:
+/// this runs on every publish and receive, which must not allocate.
+fn err<E: std::error::Error + Send + Sync + 'static, C: Into<String>>(
+    context: C,
 ) -> impl FnOnce(E) -> IpcError {
-    let context = context.into();
     move |e| IpcError {
-        context,
+        context: context.into(),
         source: Box::new(e),
     }
 }
