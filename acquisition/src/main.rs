@@ -13,6 +13,7 @@ use fes_shared::config::Config;
 use fes_shared::messages::Process;
 use fes_shared::startup;
 
+mod replay;
 mod tick_loop;
 
 /// The only process that drives the stimulator and the motor. Publishes Sample k at every tick,
@@ -37,6 +38,9 @@ fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
 fn run(args: Args) -> anyhow::Result<()> {
     let started = startup::start(&args.common, Process::Acquisition)?;
     let rt = started.realtime();
+    if started.cfg.device.replay_file().is_some() {
+        return replay::run(&started.cfg, &rt, &started.shutdown);
+    }
     let device = open_device(&started.cfg)?;
     tick_loop::run(&started.cfg, device, &rt, &started.shutdown)
 }

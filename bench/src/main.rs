@@ -14,11 +14,12 @@ use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use fes_recorder::figures::{self, Figure, Panel, Series, XAxis, percentile_points};
+use fes_recorder::figures::{self, Corner, Figure, Panel, Series, XAxis, percentile_points};
 use fes_shared::config::{TICK_NS, WakeMode};
 use fes_shared::ipc::Ipc;
 use fes_shared::latency::percentile_distribution;
 use fes_shared::messages::{Process, Status, status_flags};
+use fes_shared::shutdown::SUPERVISOR_ENV;
 use fes_tests::{Namespace, read_recording};
 
 mod chain;
@@ -217,6 +218,7 @@ fn run_baseline(
         ]);
         cmd.args(["--out", out.to_str().context("out path is not UTF-8")?]);
         cmd.args(["--wake", &wake.to_string()]);
+        cmd.env(SUPERVISOR_ENV, std::process::id().to_string());
         if rt {
             cmd.arg("--rt");
         }
@@ -299,6 +301,8 @@ fn run_pipeline(
             &duration.to_string(),
         ])
         .args(["--out", out.to_str().unwrap(), "--log-level", "warn"])
+        // The session stops if the benchmark dies (PR_SET_PDEATHSIG in the launcher).
+        .env(SUPERVISOR_ENV, std::process::id().to_string())
         .stdout(std::process::Stdio::null())
         .status()
         .with_context(|| format!("run {}", launch.display()))?;
@@ -428,6 +432,7 @@ fn latency(
     let mut panel = Panel::new("percentile", "latency (us)");
     panel.x_axis = XAxis::Percentile;
     panel.y_log = true;
+    panel.legend = Corner::UpperLeft;
     for (label, h) in [
         ("pipeline end-to-end", &pipe.e2e),
         ("baseline end-to-end", &base.e2e),

@@ -20,8 +20,7 @@ pub struct CycleData {
 
 /// True if the interlock, not the controller, decided a sample's stimulation (`Sample::flags`).
 pub fn disturbed(flags: u32) -> bool {
-    use fes_shared::messages::sample_flags;
-    flags & (sample_flags::INTERLOCK_TRIPPED | sample_flags::FORCED_REST) != 0
+    flags & fes_shared::messages::sample_flags::DISTURBED != 0
 }
 
 /// Samples left out after the interlock disturbed stimulation (0.5 s).

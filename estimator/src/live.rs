@@ -11,7 +11,7 @@ use fes_estimator::estimate::{Model, uncalibrated};
 use fes_estimator::fit::{Fit, FitError, fit_logistic};
 use fes_shared::clock::monotonic_ns;
 use fes_shared::config::{Config, TICK_S};
-use fes_shared::ipc::Ipc;
+use fes_shared::ipc::{Ipc, Pub};
 use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Calibration, Estimate, Process, Sample};
 use fes_shared::rt::RtReport;
@@ -48,6 +48,46 @@ impl Fitter {
     }
 }
 
+/// Samples between the end of a calibration cycle and the first estimate of its fit (0.5 s of
+/// session time; the fit takes milliseconds).
+pub const FIT_DELAY_TICKS: u64 = 50;
+/// How long the estimator waits, at the due sample, for a fit that is not done yet.
+const FIT_WAIT: Duration = Duration::from_secs(2);
+
+/// Publishes the calibration of a finished fit, effective from `sample` on; the new model, or
+/// None (and a retry on the next cycle) if the fit failed.
+fn apply_fit(
+    cfg: &Config,
+    (cycle, fit): (CycleData, Result<Fit, FitError>),
+    sample: &Sample,
+    calibrations: &Pub<Calibration>,
+) -> anyhow::Result<Option<Model>> {
+    let fit = match fit {
+        Ok(fit) => fit,
+        Err(e) => {
+            warn!("calibration failed ({e}); retrying on the next cycle");
+            return Ok(None);
+        }
+    };
+    calibrations.publish(Calibration {
+        seq: sample.seq,
+        t_sample_ns: sample.t_sample_ns,
+        t_publish_ns: 0,
+        x: fit.x,
+        rmse_nm: fit.rmse_nm,
+        spearman_r: fit.spearman_r,
+        n_points: fit.n_points as u64,
+        first_seq: cycle.first_seq,
+        last_seq: cycle.last_seq,
+    })?;
+    let [a, b, c, d] = fit.x;
+    info!(
+        "calibrated on ticks {}..={} ({} points), effective from tick {}: a={a:.3} N.m b={b:.5} 1/us c={c:.3} N.m d={d:.1} us, RMSE {:.3} N.m, Spearman R {:.3}",
+        cycle.first_seq, cycle.last_seq, fit.n_points, sample.seq, fit.rmse_nm, fit.spearman_r
+    );
+    Ok(Some(Model::new(&cfg.estimator, fit.x, cfg.session.seed)))
+}
+
 pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
     let ipc = Ipc::open("estimator", &cfg.session.namespace)?
         .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
@@ -64,7 +104,11 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     let mut calibrator = Calibrator::new(p.peaks_us.len(), min_rest_ticks, capacity);
     let min_points = cfg.estimator.calibration_min_points as usize;
     let mut model: Option<Model> = None;
-    let mut fit_pending = false;
+    // The fit of a finished calibration cycle takes effect at a fixed sample, FIT_DELAY_TICKS
+    // after the cycle ended, however long the fit thread took: a replay of the session then
+    // switches from uncalibrated to calibrated at the same sample and reproduces every estimate.
+    let mut fit_due: Option<u64> = None;
+    let mut fit_done: Option<(CycleData, Result<Fit, FitError>)> = None;
 
     let mut latency = Latency::new();
     let mut counters = Counters::default();
@@ -88,6 +132,26 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
             }
             expected_seq = Some(sample.seq + 1);
 
+            if let Some(due) = fit_due
+                && sample.seq >= due
+            {
+                let done = match fit_done.take() {
+                    Some(done) => done,
+                    None => {
+                        warn!(
+                            "calibration fit not done {FIT_DELAY_TICKS} ticks after its cycle; waiting for it"
+                        );
+                        fitter.results.recv_timeout(FIT_WAIT).map_err(|_| {
+                            anyhow::anyhow!(
+                                "the calibration fit did not finish within {FIT_WAIT:?}"
+                            )
+                        })?
+                    }
+                };
+                fit_due = None;
+                model = apply_fit(cfg, done, &sample, &calibrations)?;
+            }
+
             let estimate = match &mut model {
                 Some(m) => m.estimate(&sample),
                 None => uncalibrated(&sample),
@@ -103,7 +167,7 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
             counters.t_sample_ns = sample.t_sample_ns;
 
             if model.is_none()
-                && !fit_pending
+                && fit_due.is_none()
                 && let Some(cycle) = calibrator.step(
                     sample.seq,
                     sample.pw_us,
@@ -121,36 +185,16 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
                         .jobs
                         .send(cycle)
                         .map_err(|_| anyhow::anyhow!("fitter thread is gone"))?;
-                    fit_pending = true;
+                    fit_due = Some(sample.seq + FIT_DELAY_TICKS);
                 }
             }
         }
 
-        if let Ok((cycle, fit)) = fitter.results.try_recv() {
-            fit_pending = false;
-            match fit {
-                Ok(fit) => {
-                    let cal = Calibration {
-                        seq: counters.seq,
-                        t_sample_ns: counters.t_sample_ns,
-                        t_publish_ns: 0,
-                        x: fit.x,
-                        rmse_nm: fit.rmse_nm,
-                        spearman_r: fit.spearman_r,
-                        n_points: fit.n_points as u64,
-                        first_seq: cycle.first_seq,
-                        last_seq: cycle.last_seq,
-                    };
-                    calibrations.publish(cal)?;
-                    let [a, b, c, d] = fit.x;
-                    info!(
-                        "calibrated on ticks {}..={} ({} points): a={a:.3} N.m b={b:.5} 1/us c={c:.3} N.m d={d:.1} us, RMSE {:.3} N.m, Spearman R {:.3}",
-                        cycle.first_seq, cycle.last_seq, fit.n_points, fit.rmse_nm, fit.spearman_r
-                    );
-                    model = Some(Model::new(&cfg.estimator, fit.x, cfg.session.seed));
-                }
-                Err(e) => warn!("calibration failed ({e}); retrying on the next cycle"),
-            }
+        if fit_due.is_some()
+            && fit_done.is_none()
+            && let Ok(done) = fitter.results.try_recv()
+        {
+            fit_done = Some(done);
         }
         let now = monotonic_ns();
         if now >= next_connection_update {

@@ -17,24 +17,17 @@ mod supervisor;
 #[derive(Debug, Parser)]
 #[command(version)]
 pub struct Args {
-    /// Session config (TOML); see config/default.toml for every field and its unit.
-    #[arg(long, default_value = "config/default.toml")]
-    pub config: PathBuf,
+    #[command(flatten)]
+    pub common: fes_shared::cli::CommonArgs,
     /// Wall-clock seconds to run; without it the session runs until Ctrl-C or SIGTERM.
     #[arg(long)]
     pub duration: Option<f64>,
     /// Directory for the recording and the summary (created if missing).
     #[arg(long, default_value = "recordings")]
     pub out: PathBuf,
-    /// iceoryx2 namespace, overriding session.namespace (each concurrent session needs its own).
-    #[arg(long)]
-    pub namespace: Option<String>,
     /// Directory holding the fes-* binaries [default: the directory of fes-launch]
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
-    /// Log level of every process: error, warn, info, debug or trace.
-    #[arg(long, default_value = "info")]
-    pub log_level: String,
 }
 
 fn main() -> ExitCode {

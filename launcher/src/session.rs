@@ -8,7 +8,6 @@ use anyhow::{Context, bail};
 use iceoryx2::prelude::*;
 use tracing::{error, info, warn};
 
-use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, Sub, iceoryx_config};
 use fes_shared::latency::{Hop, Percentiles};
 use fes_shared::messages::{Calibration, Process, Status, status_flags};
@@ -203,18 +202,14 @@ fn progress(monitor: &Monitor, elapsed: Duration) {
 
 /// Runs a whole session; Ok(true) if every process started, ran and stopped cleanly.
 pub fn run(args: &Args) -> anyhow::Result<bool> {
-    let mut cfg = Config::load(&args.config)?;
-    if let Some(ns) = &args.namespace {
-        cfg.session.namespace = ns.clone();
-        cfg.validate()?;
-    }
+    let cfg = args.common.load()?;
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
         bail!("--duration must be a positive number of seconds, got {d}");
     }
-    let _log =
-        fes_shared::logging::init(&args.log_level, "launcher").map_err(anyhow::Error::msg)?;
+    let _log = fes_shared::logging::init(&args.common.log_level, "launcher")
+        .map_err(anyhow::Error::msg)?;
     let shutdown = Shutdown::install().context("install signal handlers")?;
     let ns = cfg.session.namespace.clone();
     let bins = bin_dir(args)?;
@@ -231,17 +226,24 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         calibration: None,
     };
 
-    let common = vec![
+    // Every process sees the same config: the file plus the launcher's overrides.
+    let mut common = vec![
         "--config".to_string(),
-        args.config.display().to_string(),
+        args.common.config.display().to_string(),
         "--namespace".into(),
         ns.clone(),
         "--log-level".into(),
-        args.log_level.clone(),
+        args.common.log_level.clone(),
+        "--source".into(),
+        cfg.device.source.clone(),
     ];
+    if let Some(pace) = args.common.replay_pace {
+        common.extend(["--replay-pace".into(), format!("{pace:?}").to_lowercase()]);
+    }
+    let replay = cfg.device.replay_file().is_some();
     info!(
         "session {session_id}: config {}, recording {}",
-        args.config.display(),
+        args.common.config.display(),
         recording.display()
     );
 
@@ -297,6 +299,10 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
             .iter_mut()
             .find_map(|c| c.poll().map(|st| (c.process, st)))
         {
+            if replay && c.0 == Process::Acquisition && c.1.success() {
+                info!("replay finished: every recorded sample was published");
+                break;
+            }
             failure = Some(format!("{} exited unexpectedly ({})", c.0.name(), c.1));
             break;
         }

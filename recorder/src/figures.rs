@@ -86,6 +86,16 @@ pub struct Panel {
     pub series: Vec<Series>,
     /// Text in the upper left corner (for example a fit's R).
     pub note: Option<String>,
+    /// Where the legend goes (where the data leaves room).
+    pub legend: Corner,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Corner {
+    UpperLeft,
+    #[default]
+    UpperRight,
+    LowerRight,
 }
 
 impl Panel {
@@ -97,6 +107,7 @@ impl Panel {
             y_log: false,
             series: Vec::new(),
             note: None,
+            legend: Corner::default(),
         }
     }
 
@@ -208,27 +219,29 @@ where
         (y0, y1)
     };
     let percentile = |v: &f64| percentile_label(*v);
-    let plain = |v: &f64| number_label(*v);
+    let decade = |v: &f64| number_label(*v);
+    let x_lin = |v: &f64| axis_label(*v, x1 - x0);
+    let y_lin = |v: &f64| axis_label(*v, y1 - y0);
     match (panel.x_axis, panel.y_log) {
         (XAxis::Linear, false) => {
             let mut c = builder.build_cartesian_2d(x0..x1, y0..y1)?;
-            mesh(&mut c, panel, &plain)?;
+            mesh(&mut c, panel, &x_lin, &y_lin)?;
             draw_series(&mut c, panel)
         }
         (XAxis::Linear, true) => {
             let mut c = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
-            mesh(&mut c, panel, &plain)?;
+            mesh(&mut c, panel, &x_lin, &decade)?;
             draw_series(&mut c, panel)
         }
         (XAxis::Percentile, false) => {
             let mut c = builder.build_cartesian_2d((1.0..x1.max(10.0)).log_scale(), y0..y1)?;
-            mesh(&mut c, panel, &percentile)?;
+            mesh(&mut c, panel, &percentile, &y_lin)?;
             draw_series(&mut c, panel)
         }
         (XAxis::Percentile, true) => {
             let mut c = builder
                 .build_cartesian_2d((1.0..x1.max(10.0)).log_scale(), (y0..y1).log_scale())?;
-            mesh(&mut c, panel, &percentile)?;
+            mesh(&mut c, panel, &percentile, &decade)?;
             draw_series(&mut c, panel)
         }
     }
@@ -238,6 +251,7 @@ fn mesh<'a, DB, X, Y>(
     chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
     panel: &Panel,
     x_format: &dyn Fn(&f64) -> String,
+    y_format: &dyn Fn(&f64) -> String,
 ) -> Result<(), Box<dyn std::error::Error>>
 where
     DB: DrawingBackend + 'a,
@@ -250,11 +264,31 @@ where
         .x_desc(panel.x_label.as_str())
         .y_desc(panel.y_label.as_str())
         .x_label_formatter(x_format)
-        .y_label_formatter(&|v| number_label(*v))
+        .y_label_formatter(y_format)
         .label_style((FONT, 15))
         .axis_desc_style((FONT, 17))
         .draw()?;
     Ok(())
+}
+
+/// A tick label of a linear axis spanning `span`: enough decimals to tell neighbouring ticks
+/// apart (0.0335 and 0.034 on an axis of 0.002), no trailing zeros.
+pub fn axis_label(v: f64, span: f64) -> String {
+    let digits = if span > 0.0 && span.is_finite() {
+        (2 - span.log10().floor() as i32).clamp(0, 9) as usize
+    } else {
+        3
+    };
+    trim(format!("{v:.digits$}"))
+}
+
+fn trim(s: String) -> String {
+    if s.contains('.') {
+        let t = s.trim_end_matches('0').trim_end_matches('.');
+        if t == "-0" { "0".into() } else { t.into() }
+    } else {
+        s
+    }
 }
 
 /// A tick label with as few digits as the value needs: 12000, 0.5, 0.025.
@@ -267,8 +301,7 @@ pub fn number_label(v: f64) -> String {
         s.strip_suffix(".0").map(str::to_owned).unwrap_or(s)
     } else {
         let digits = (-a.log10().floor() as usize + 1).min(9);
-        let s = format!("{v:.digits$}");
-        s.trim_end_matches('0').to_owned()
+        trim(format!("{v:.digits$}"))
     }
 }
 
@@ -322,13 +355,14 @@ where
             .label(s.label.as_str())
             .legend(move |(x, y)| Rectangle::new([(x, y - 3), (x + 16, y + 3)], colour.filled()));
     }
-    if panel.series.iter().any(|s| !s.label.is_empty()) {
+    // One series needs no legend: the axis label names it.
+    if panel.series.len() > 1 {
         chart
             .configure_series_labels()
-            .position(if panel.x_axis == XAxis::Percentile {
-                SeriesLabelPosition::UpperLeft
-            } else {
-                SeriesLabelPosition::UpperRight
+            .position(match panel.legend {
+                Corner::UpperLeft => SeriesLabelPosition::UpperLeft,
+                Corner::UpperRight => SeriesLabelPosition::UpperRight,
+                Corner::LowerRight => SeriesLabelPosition::LowerRight,
             })
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK.mix(0.4))
@@ -354,6 +388,16 @@ mod tests {
         assert_eq!(number_label(0.5), "0.5");
         assert_eq!(number_label(0.025), "0.025");
         assert_eq!(number_label(0.0), "0");
+    }
+
+    #[test]
+    fn axis_labels_tell_neighbouring_ticks_apart() {
+        assert_eq!(axis_label(0.0335, 0.002), "0.0335");
+        assert_eq!(axis_label(0.034, 0.002), "0.034");
+        assert_eq!(axis_label(2.5, 2.6), "2.5");
+        assert_eq!(axis_label(12000.0, 12000.0), "12000");
+        assert_eq!(axis_label(-0.00001, 0.06), "0");
+        assert_eq!(axis_label(0.01, 0.08), "0.01");
     }
 
     #[test]

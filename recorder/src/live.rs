@@ -7,6 +7,7 @@ use std::path::Path;
 
 use tracing::{info, warn};
 
+use fes_recorder::hops::HopHistograms;
 use fes_recorder::recording::{Channel, Recording};
 use fes_shared::clock::{NS_PER_MS, monotonic_ns, sleep_until, wall_offset_ns};
 use fes_shared::config::Config;
@@ -31,11 +32,12 @@ impl<M: Message> Topic<M> {
         })
     }
 
-    /// Writes everything queued; returns how many messages.
-    fn drain(&mut self, rec: &mut Recording) -> anyhow::Result<u64> {
+    /// Writes everything queued, showing each message to `observe`; returns how many.
+    fn drain(&mut self, rec: &mut Recording, mut observe: impl FnMut(&M)) -> anyhow::Result<u64> {
         let mut n = 0;
         while let Some(m) = self.sub.try_recv()? {
             rec.write(&mut self.ch, &m)?;
+            observe(&m);
             n += 1;
         }
         Ok(n)
@@ -48,15 +50,63 @@ struct Topics {
     command: Topic<Command>,
     calibration: Topic<Calibration>,
     status: Topic<Status>,
+    hops: HopHistograms,
+    last_calibration: Option<Calibration>,
 }
 
 impl Topics {
     fn drain(&mut self, rec: &mut Recording) -> anyhow::Result<u64> {
-        Ok(self.sample.drain(rec)?
-            + self.estimate.drain(rec)?
-            + self.command.drain(rec)?
-            + self.calibration.drain(rec)?
-            + self.status.drain(rec)?)
+        let hops = &mut self.hops;
+        let last = &mut self.last_calibration;
+        Ok(self.sample.drain(rec, |m| hops.sample(m))?
+            + self.estimate.drain(rec, |m| hops.estimate(m))?
+            + self.command.drain(rec, |m| hops.command(m))?
+            + self.calibration.drain(rec, |m| *last = Some(*m))?
+            + self.status.drain(rec, |_| {})?)
+    }
+
+    /// What the recorder got per topic, and what it never saw.
+    fn stats(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        for (topic, written, gaps) in [
+            ("sample", self.sample.ch.written(), self.sample.ch.gaps()),
+            (
+                "estimate",
+                self.estimate.ch.written(),
+                self.estimate.ch.gaps(),
+            ),
+            ("command", self.command.ch.written(), self.command.ch.gaps()),
+            ("calibration", self.calibration.ch.written(), 0),
+            ("status", self.status.ch.written(), 0),
+        ] {
+            m.insert(format!("{topic}_written"), written.to_string());
+            if topic != "calibration" && topic != "status" {
+                m.insert(format!("{topic}_missing"), gaps.to_string());
+            }
+        }
+        m
+    }
+
+    /// The end-of-session attachments: hop histograms and the calibration.
+    fn attach(&self, rec: &mut Recording, now_ns: u64) -> anyhow::Result<()> {
+        for (name, text) in self.hops.attachments() {
+            rec.attach(&name, "text/plain", text.as_bytes(), now_ns)?;
+        }
+        if let Some(c) = &self.last_calibration {
+            let [a, b, c_, d] = c.x;
+            let json = serde_json::json!({
+                "a_nm": a, "b_per_us": b, "c_nm": c_, "d_us": d,
+                "rmse_nm": c.rmse_nm, "spearman_r": c.spearman_r, "n_points": c.n_points,
+                "first_seq": c.first_seq, "last_seq": c.last_seq, "effective_seq": c.seq,
+            });
+            rec.attach(
+                "calibration.json",
+                "application/json",
+                serde_json::to_string_pretty(&json)?.as_bytes(),
+                now_ns,
+            )?;
+        }
+        Ok(())
     }
 
     /// Messages lost upstream of the file (sequence gaps of the per-tick topics).
@@ -82,6 +132,8 @@ fn session_metadata(cfg: &Config) -> BTreeMap<String, String> {
         ("seed".into(), cfg.session.seed.to_string()),
         ("namespace".into(), cfg.session.namespace.clone()),
         ("software_version".into(), env!("CARGO_PKG_VERSION").into()),
+        ("git_revision".into(), env!("FES_GIT_REVISION").into()),
+        ("device_source".into(), cfg.device.source.clone()),
         ("time_scale".into(), cfg.device.time_scale.to_string()),
     ])
 }
@@ -101,6 +153,8 @@ pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> a
         command: Topic::open(&ipc, &mut rec)?,
         calibration: Topic::open(&ipc, &mut rec)?,
         status: Topic::open(&ipc, &mut rec)?,
+        hops: HopHistograms::default(),
+        last_calibration: None,
     };
     rec.flush()?;
     let mut status = StatusReporter::new(&ipc, Process::Recorder, rt)?;
@@ -137,6 +191,9 @@ pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> a
     counters.ticks += topics.drain(&mut rec)?;
     status.finish(&counters, &latency)?;
     topics.drain(&mut rec)?; // our own final status
+    let now = (monotonic_ns() as i64 + wall_offset_ns()).max(0) as u64;
+    topics.attach(&mut rec, now)?;
+    rec.metadata("recorder", topics.stats())?;
     rec.finish()?;
     info!(
         "finished {}: {}; {} missing upstream",

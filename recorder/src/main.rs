@@ -5,8 +5,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+use fes_recorder::compare::{Topic, compare};
+use fes_recorder::fields::{fields, to_json};
+use fes_recorder::reading::SessionLog;
+use fes_recorder::recording::topic_of;
 use fes_shared::cli::CommonArgs;
-use fes_shared::messages::Process;
+use fes_shared::messages::{Message, Process};
 
 mod live;
 
@@ -36,6 +40,37 @@ enum Cmd {
         /// Where to write the recovered file (must differ from the input).
         output: PathBuf,
     },
+    /// Write the session's figures (PNG and SVG: calibration, torque, parameters, stimulation,
+    /// latency) and summary.md into a directory.
+    Report {
+        /// The recording.
+        input: PathBuf,
+        /// Directory for the figures and the summary (created if missing).
+        #[arg(long, default_value = "report")]
+        out: PathBuf,
+    },
+    /// Compare two recordings message by message, ignoring clock stamps; exit status 1 and the
+    /// first difference if they differ. For checking that a replay reproduced a session.
+    Compare {
+        /// The first recording (for example the original session).
+        a: PathBuf,
+        /// The second recording (for example its replay).
+        b: PathBuf,
+        /// Topics to compare.
+        #[arg(
+            long,
+            value_enum,
+            value_delimiter = ',',
+            default_value = "estimate,calibration"
+        )]
+        topics: Vec<Topic>,
+    },
+    /// Print every message as one JSON object per line: topic, index and each schema field
+    /// (non-finite floats as "NaN", "inf", "-inf").
+    Dump {
+        /// The recording.
+        input: PathBuf,
+    },
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -56,7 +91,51 @@ fn run(args: Args) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Cmd::Report { input, out } => {
+            let log = SessionLog::read(&input)?;
+            for path in fes_recorder::report::write_report(&log, &input, &out)? {
+                println!("{}", path.display());
+            }
+            Ok(())
+        }
+        Cmd::Compare { a, b, topics } => {
+            let (la, lb) = (SessionLog::read(&a)?, SessionLog::read(&b)?);
+            let reports = compare(&la, &lb, &topics);
+            for r in &reports {
+                println!("{r}");
+            }
+            if reports.iter().all(|r| r.same()) {
+                println!("identical");
+                Ok(())
+            } else {
+                Err(anyhow::anyhow!("the recordings differ"))
+            }
+        }
+        Cmd::Dump { input } => dump(&SessionLog::read(&input)?),
     }
+}
+
+/// `dump`: one line per message, in topic order.
+fn dump(log: &SessionLog) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    fn topic<M: Message>(out: &mut impl Write, ms: &[M]) -> anyhow::Result<()> {
+        let fields = fields::<M>();
+        let name = topic_of::<M>();
+        for (i, m) in ms.iter().enumerate() {
+            let line =
+                serde_json::json!({"topic": name, "index": i, "fields": to_json(&fields, m)});
+            writeln!(out, "{line}")?;
+        }
+        Ok(())
+    }
+    topic(&mut out, &log.samples)?;
+    topic(&mut out, &log.estimates)?;
+    topic(&mut out, &log.commands)?;
+    topic(&mut out, &log.calibrations)?;
+    topic(&mut out, &log.statuses)?;
+    out.flush()?;
+    Ok(())
 }
 
 fn main() -> ExitCode {

@@ -154,6 +154,19 @@ impl Recording {
         Ok(())
     }
 
+    /// Attaches a file (`name` like `latency/end_to_end.hgrm`); its times are `now_ns` on the
+    /// wall clock.
+    pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8], now_ns: u64) -> Result<()> {
+        self.writer.attach(&mcap::Attachment {
+            log_time: now_ns,
+            create_time: now_ns,
+            name: name.into(),
+            media_type: media_type.into(),
+            data: std::borrow::Cow::Borrowed(data),
+        })?;
+        Ok(())
+    }
+
     /// Closes the open chunk and hands it to the OS: from here a crash cannot lose it.
     pub fn flush(&mut self) -> Result<()> {
         self.writer.flush()?;

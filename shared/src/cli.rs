@@ -15,17 +15,34 @@ pub struct CommonArgs {
     /// Log level: error, warn, info, debug or trace.
     #[arg(long, default_value = "info")]
     pub log_level: String,
+    /// Device source, overriding device.source: `virtual` or `replay:<file.mcap>`.
+    #[arg(long)]
+    pub source: Option<String>,
+    /// Replay pace, overriding device.replay_pace.
+    #[arg(long, value_enum)]
+    pub replay_pace: Option<crate::config::ReplayPace>,
 }
 
 impl CommonArgs {
     /// Loads the config, applies the command-line overrides and validates the result.
     pub fn load(&self) -> Result<Config, ConfigError> {
         let mut cfg = Config::load(&self.config)?;
+        self.apply(&mut cfg)?;
+        Ok(cfg)
+    }
+
+    /// Applies the overrides to `cfg` and validates it again.
+    pub fn apply(&self, cfg: &mut Config) -> Result<(), ConfigError> {
         if let Some(ns) = &self.namespace {
             cfg.session.namespace = ns.clone();
-            cfg.validate()?;
         }
-        Ok(cfg)
+        if let Some(source) = &self.source {
+            cfg.device.source = source.clone();
+        }
+        if let Some(pace) = self.replay_pace {
+            cfg.device.replay_pace = pace;
+        }
+        cfg.validate()
     }
 }
 

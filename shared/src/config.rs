@@ -204,11 +204,24 @@ impl Default for Safety {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Device {
-    /// Device backend: `virtual` (the simulated subject of `[subject]`).
+    /// Device backend: `virtual` (the simulated subject of `[subject]`) or `replay:<file.mcap>`
+    /// (the recorded samples of a session, republished; nothing is stimulated).
     pub source: String,
     /// Session seconds per wall second. 1 = real time; >1 only with the virtual subject
     /// (10 runs ten minutes of session in one minute).
     pub time_scale: f64,
+    /// Replay only: `recorded` publishes a sample every tick as recorded; `lockstep` publishes
+    /// the next sample as soon as the command for the last one arrived (as fast as possible).
+    pub replay_pace: ReplayPace,
+}
+
+/// See [`Device::replay_pace`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ReplayPace {
+    #[default]
+    Recorded,
+    Lockstep,
 }
 
 impl Default for Device {
@@ -216,11 +229,17 @@ impl Default for Device {
         Self {
             source: "virtual".into(),
             time_scale: 1.0,
+            replay_pace: ReplayPace::Recorded,
         }
     }
 }
 
 impl Device {
+    /// The recording a `replay:` source plays, if this is one.
+    pub fn replay_file(&self) -> Option<&Path> {
+        self.source.strip_prefix("replay:").map(Path::new)
+    }
+
     /// Wall-clock length of one tick (ns).
     pub fn wall_tick_ns(&self) -> u64 {
         (TICK_NS as f64 / self.time_scale).round() as u64
@@ -519,11 +538,18 @@ impl Config {
         }
 
         let d = &self.device;
-        if d.source != "virtual" {
-            return Err(invalid(
-                "device.source",
-                format!("unknown source '{}' (known: virtual)", d.source),
-            ));
+        match d.replay_file() {
+            _ if d.source == "virtual" => {}
+            Some(file) if !file.as_os_str().is_empty() => {}
+            _ => {
+                return Err(invalid(
+                    "device.source",
+                    format!(
+                        "unknown source '{}' (known: virtual, replay:<file.mcap>)",
+                        d.source
+                    ),
+                ));
+            }
         }
         positive_at_most("device.time_scale", d.time_scale, 100.0)?;
         if d.wall_tick_ns() as f64 <= s.watchdog_ms * 1e6 / 100.0 {

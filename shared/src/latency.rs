@@ -48,7 +48,7 @@ impl Hop {
 }
 
 /// Longest latency a histogram holds exactly (ns); longer values saturate here.
-const MAX_TRACKED_NS: u64 = 60_000_000_000;
+pub const MAX_TRACKED_NS: u64 = 60_000_000_000;
 
 /// One process's hop histograms.
 #[derive(Debug)]

@@ -132,6 +132,11 @@ impl Finished {
 
 impl Launch {
     pub fn start(ns: &Namespace, config: &Path, duration_s: f64) -> Self {
+        Self::start_with(ns, config, &["--duration", &duration_s.to_string()])
+    }
+
+    /// `fes-launch` with the namespace's config and recordings directory, plus `args`.
+    pub fn start_with(ns: &Namespace, config: &Path, args: &[&str]) -> Self {
         let child = Command::new(bin_dir().join("fes-launch"))
             .args([
                 "--config",
@@ -140,7 +145,12 @@ impl Launch {
                 &ns.name,
             ])
             .args(["--out", ns.dir.join("recordings").to_str().unwrap()])
-            .args(["--duration", &duration_s.to_string()])
+            .args(args)
+            // The session stops if the test process dies (PR_SET_PDEATHSIG in the launcher).
+            .env(
+                fes_shared::shutdown::SUPERVISOR_ENV,
+                std::process::id().to_string(),
+            )
             .current_dir(env!("CARGO_MANIFEST_DIR"))
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())

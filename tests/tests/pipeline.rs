@@ -129,7 +129,7 @@ fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behi
     );
 
     // After calibration the particle filter estimates every tick.
-    let after: Vec<_> = rec.estimates.iter().filter(|e| e.seq > cal.seq).collect();
+    let after: Vec<_> = rec.estimates.iter().filter(|e| e.seq >= cal.seq).collect();
     assert!(!after.is_empty());
     for e in &after {
         assert_eq!(

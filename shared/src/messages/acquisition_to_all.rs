@@ -21,6 +21,11 @@ pub mod sample_flags {
     pub const FORCED_REST: u32 = 1 << 5;
     /// A sensor reading was implausible (out of range or not finite).
     pub const SENSOR_FAULT: u32 = 1 << 6;
+    /// Republished from a recording by acquisition's replay source: nothing was sensed or
+    /// applied at this tick.
+    pub const REPLAYED: u32 = 1 << 7;
+    /// The interlock, not the controller, decided this tick's stimulation.
+    pub const DISTURBED: u32 = INTERLOCK_TRIPPED | FORCED_REST;
 }
 
 /// One tick of the elbow: what was sensed and what was applied.

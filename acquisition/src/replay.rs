@@ -1,0 +1,151 @@
+//! The replay source: the samples of a recording, republished through the live pipeline in
+//! place of a device. Nothing is sensed and nothing is applied; the commands that come back are
+//! counted and timed, never executed.
+//!
+//! Each sample goes out as recorded except for its stamps (`t_sample_ns`, `t_publish_ns`,
+//! `command_latency_ns` are this run's) and the `REPLAYED` flag. With the recorded config and
+//! seed, the estimator then computes what it computed live, bit for bit.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use tracing::{info, warn};
+
+use fes_recorder::reading::SessionLog;
+use fes_shared::clock::{monotonic_ns, sleep_until};
+use fes_shared::config::{Config, ReplayPace};
+use fes_shared::ipc::{Ipc, Sub};
+use fes_shared::latency::{Hop, Latency};
+use fes_shared::messages::{Command, Process, Sample, sample_flags};
+use fes_shared::rt::RtReport;
+use fes_shared::shutdown::Shutdown;
+use fes_shared::status::{Counters, StatusReporter};
+
+/// In lock step, how long one sample may wait for its command before the replay gives up.
+const LOCKSTEP_TIMEOUT: Duration = Duration::from_secs(2);
+/// Delay before the first sample, as in the live loop (every peer is listening by then).
+const START_DELAY_NS: u64 = 20_000_000;
+
+pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let file = cfg
+        .device
+        .replay_file()
+        .context("replay needs device.source = replay:<file.mcap>")?;
+    let log = SessionLog::read(file)?;
+    anyhow::ensure!(
+        !log.samples.is_empty(),
+        "{} holds no samples to replay",
+        file.display()
+    );
+    match log.config_toml().map(Config::parse) {
+        Some(Ok(recorded)) => {
+            // What the estimator computes depends on these alone (the samples are fixed).
+            let differs = [
+                ("session.seed", recorded.session.seed != cfg.session.seed),
+                ("protocol", recorded.protocol != cfg.protocol),
+                ("estimator", recorded.estimator != cfg.estimator),
+            ];
+            for (what, _) in differs.iter().filter(|(_, d)| *d) {
+                warn!(
+                    "{what} differs from the recording's: the estimates will not be the recorded ones (replay with the recorded config for a bit-exact replay)"
+                );
+            }
+        }
+        Some(Err(e)) => warn!("the recording's config does not load in this version: {e}"),
+        None => warn!("the recording holds no config; cannot check it matches"),
+    }
+
+    let ipc = Ipc::open("acquisition", &cfg.session.namespace)?
+        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
+    let samples = ipc.publisher::<Sample>()?;
+    let commands = ipc.subscriber::<Command>()?;
+    let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
+    let mut latency = Latency::new();
+    let mut counters = Counters::default();
+    status.ready(&counters, &latency)?;
+    info!(
+        "replaying {} samples of {} ({} pace)",
+        log.samples.len(),
+        file.display(),
+        if cfg.device.replay_pace == ReplayPace::Lockstep {
+            "lock-step"
+        } else {
+            "recorded"
+        }
+    );
+
+    let period = cfg.device.wall_tick_ns();
+    let lockstep = cfg.device.replay_pace == ReplayPace::Lockstep;
+    let first_seq = log.samples[0].seq;
+    let t0 = monotonic_ns() + START_DELAY_NS;
+    let mut last_latency_ns = 0;
+    for recorded in &log.samples {
+        if shutdown.requested() {
+            break;
+        }
+        let k = recorded.seq;
+        let scheduled = t0 + (k - first_seq) * period;
+        if !lockstep {
+            sleep_until(scheduled);
+        }
+        let wake = monotonic_ns();
+        let t_pub = samples.publish(Sample {
+            t_sample_ns: wake,
+            command_latency_ns: last_latency_ns,
+            flags: recorded.flags | sample_flags::REPLAYED,
+            ..*recorded
+        })?;
+        latency.record(Hop::Compute, t_pub - wake);
+
+        let until = if lockstep {
+            wake + LOCKSTEP_TIMEOUT.as_nanos() as u64
+        } else {
+            (scheduled + period).max(wake + period / 2)
+        };
+        match wait_for_command(&commands, k, until)? {
+            Some(arrived) => {
+                last_latency_ns = arrived - wake;
+                latency.record(Hop::EndToEnd, last_latency_ns);
+                if !lockstep && arrived > scheduled + period {
+                    counters.deadline_misses += 1;
+                }
+            }
+            None if lockstep => anyhow::bail!(
+                "no command for replayed sample {k} within {} s: is the controller running?",
+                LOCKSTEP_TIMEOUT.as_secs()
+            ),
+            None => {
+                last_latency_ns = 0;
+                counters.deadline_misses += 1;
+            }
+        }
+        counters.seq = k;
+        counters.t_sample_ns = wake;
+        counters.ticks += 1;
+        status.tick(monotonic_ns(), &counters, &latency)?;
+    }
+    info!(
+        "replay done: {} of {} samples, {} deadline misses",
+        counters.ticks,
+        log.samples.len(),
+        counters.deadline_misses
+    );
+    status.finish(&counters, &latency)?;
+    Ok(())
+}
+
+/// Waits for Command `k` until `until_ns`; returns its arrival time.
+fn wait_for_command(commands: &Sub<Command>, k: u64, until_ns: u64) -> anyhow::Result<Option<u64>> {
+    loop {
+        while let Some(c) = commands.try_recv()? {
+            if c.seq == k {
+                return Ok(Some(monotonic_ns()));
+            }
+        }
+        let now = monotonic_ns();
+        if now >= until_ns {
+            return Ok(None);
+        }
+        commands.wait_answer(Duration::from_nanos(until_ns - now))?;
+    }
+}

@@ -1,0 +1,168 @@
+//! Replay determinism: a session is recorded, its samples are replayed in lock step through the
+//! live pipeline, and the replay's estimates and calibration are the recorded ones, bit for bit.
+//! A replay with another seed must differ, so the comparison is shown able to fail.
+
+use std::process::Command;
+use std::time::Duration;
+
+use fes_recorder::reading::SessionLog;
+use fes_shared::messages::estimate_flags;
+use fes_tests::{Launch, Namespace, bin_dir, exclusive, write_config};
+
+/// Ten times real time: the protocol's calibration cycle and a stretch of filtering in ~12 s.
+const CONFIG: &str = "[device]\ntime_scale = 10.0\n";
+
+fn compare(a: &std::path::Path, b: &std::path::Path) -> (bool, String) {
+    let out = Command::new(bin_dir().join("fes-recorder"))
+        .arg("compare")
+        .args([a, b])
+        .output()
+        .expect("run fes-recorder compare");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
+    )
+}
+
+#[test]
+fn a_lockstep_replay_reproduces_the_recorded_estimates_bit_for_bit() {
+    let _machine = exclusive();
+    let ns = Namespace::new("replay");
+    let config = write_config(&ns, "fast.toml", CONFIG);
+    let live = Launch::start(&ns, &config, 12.0).wait(Duration::from_secs(90));
+    assert!(
+        live.status.success(),
+        "live session failed:\n{}",
+        live.stderr
+    );
+    let original = live.recording();
+    let rec = SessionLog::read(&original).unwrap();
+    let cal = rec.calibrations.last().expect("the session calibrated");
+    let filtered = rec.estimates.iter().filter(|e| e.seq >= cal.seq).count();
+    assert!(filtered > 500, "only {filtered} filtered estimates");
+    // The fit takes effect at a fixed sample, not whenever its thread finished.
+    assert!(
+        rec.estimates
+            .iter()
+            .filter(|e| e.seq < cal.seq)
+            .all(|e| e.flags & estimate_flags::UNCALIBRATED != 0)
+    );
+
+    // The end of the file holds the whole hop histograms, the calibration and what the recorder
+    // got; the start the revision the software was built from.
+    for name in [
+        "latency/end_to_end.hgrm",
+        "latency/sample_to_estimate.hgrm",
+        "latency/estimate_to_command.hgrm",
+        "calibration.json",
+    ] {
+        assert!(rec.attachment(name).is_some(), "no attachment {name}");
+    }
+    let hgrm = String::from_utf8_lossy(&rec.attachment("latency/end_to_end.hgrm").unwrap().data)
+        .into_owned();
+    assert!(
+        hgrm.contains("Value     Percentile TotalCount 1/(1-Percentile)"),
+        "{hgrm}"
+    );
+    let cal_json: serde_json::Value =
+        serde_json::from_slice(&rec.attachment("calibration.json").unwrap().data).unwrap();
+    assert_eq!(cal_json["a_nm"].as_f64(), Some(cal.x[0]));
+    assert_eq!(
+        rec.metadata["recorder"]["sample_written"],
+        rec.samples.len().to_string()
+    );
+    let revision = &rec.metadata["session"]["git_revision"];
+    assert!(
+        revision.len() >= 40 || revision == "unknown",
+        "git revision '{revision}'"
+    );
+
+    // The report draws every figure and summarises the session.
+    let report_dir = ns.dir.join("report");
+    let out = Command::new(bin_dir().join("fes-recorder"))
+        .args(["report", original.to_str().unwrap(), "--out"])
+        .arg(&report_dir)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for fig in [
+        "calibration",
+        "torque",
+        "parameters",
+        "stimulation",
+        "latency",
+    ] {
+        let png = std::fs::read(report_dir.join(format!("{fig}.png"))).unwrap();
+        assert_eq!(&png[1..4], b"PNG", "{fig}.png");
+        let svg = std::fs::read_to_string(report_dir.join(format!("{fig}.svg"))).unwrap();
+        assert!(svg.contains("session time (s)") || fig == "calibration" || fig == "latency");
+    }
+    let summary = std::fs::read_to_string(report_dir.join("summary.md")).unwrap();
+    for line in [
+        "| samples | ",
+        "| deadline misses | ",
+        "particle filter vs measured",
+        "Spearman R",
+        "| end to end | ",
+    ] {
+        assert!(summary.contains(line), "summary lacks '{line}':\n{summary}");
+    }
+
+    let source = format!("replay:{}", original.display());
+    let replay = Launch::start_with(
+        &ns,
+        &config,
+        &["--source", &source, "--replay-pace", "lockstep"],
+    )
+    .wait(Duration::from_secs(120));
+    assert!(replay.status.success(), "replay failed:\n{}", replay.stderr);
+    assert!(
+        replay.stderr.contains("replay finished"),
+        "{}",
+        replay.stderr
+    );
+    let replayed = SessionLog::read(&replay.recording()).unwrap();
+    assert_eq!(
+        replayed.samples.len(),
+        rec.samples.len(),
+        "every sample replayed"
+    );
+    assert_eq!(
+        replayed.metadata["session"]["device_source"], source,
+        "the replay's recording says what it played"
+    );
+    let (same, report) = compare(&original, &replay.recording());
+    assert!(same, "replay differs from the recording:\n{report}");
+    assert!(report.contains("identical"), "{report}");
+
+    // Another seed gives another particle filter: the comparison must see it.
+    let other = write_config(
+        &ns,
+        "seed2.toml",
+        &format!("{CONFIG}\n[session]\nseed = 2\n"),
+    );
+    let replay2 = Launch::start_with(
+        &ns,
+        &other,
+        &["--source", &source, "--replay-pace", "lockstep"],
+    )
+    .wait(Duration::from_secs(120));
+    assert!(
+        replay2.status.success(),
+        "replay failed:\n{}",
+        replay2.stderr
+    );
+    assert!(
+        replay2.stderr.contains("session.seed differs"),
+        "the replay warns that the seed is not the recording's:\n{}",
+        replay2.stderr
+    );
+    let (same, report) = compare(&original, &replay2.recording());
+    assert!(!same, "a replay with another seed matched:\n{report}");
+    assert!(report.contains("first difference at seq"), "{report}");
+    drop(ns);
+}
