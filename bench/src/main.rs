@@ -338,7 +338,7 @@ fn run_pipeline(
         late_wakeups: acq.late_wakeups,
         ticks: acq.ticks,
         jitter: fes_shared::latency::Percentiles::from_status(
-            &acq,
+            acq,
             fes_shared::latency::Hop::TickJitter,
         ),
         cpu_pct: Process::ALL

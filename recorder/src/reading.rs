@@ -12,7 +12,9 @@ use std::path::{Path, PathBuf};
 use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
 
-use fes_shared::messages::{Calibration, Command, Estimate, Message, Sample, Status};
+use fes_shared::messages::{
+    Calibration, Command, Estimate, Message, Process, Sample, Status, status_flags,
+};
 
 use crate::recording::{CDR_HEADER, topic_of};
 
@@ -272,6 +274,14 @@ impl SessionLog {
         Ok(log)
     }
 
+    /// The last status process `p` sent at a clean exit (flag FINAL), if it sent one.
+    pub fn final_status(&self, p: Process) -> Option<&Status> {
+        self.statuses
+            .iter()
+            .rev()
+            .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
+    }
+
     /// The attachment called `name`, if any.
     pub fn attachment(&self, name: &str) -> Option<&Attachment> {
         self.attachments.iter().find(|a| a.name == name)
@@ -280,5 +290,160 @@ impl SessionLog {
     /// The config the session ran with, as recorded (TOML text).
     pub fn config_toml(&self) -> Option<&str> {
         self.metadata.get("config")?.get("toml").map(String::as_str)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::recording::Recording;
+
+    fn dir() -> PathBuf {
+        let d = std::env::temp_dir().join(format!("fes-read-test-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A small finished recording of ours.
+    fn ours(name: &str) -> Vec<u8> {
+        let path = dir().join(name);
+        let mut rec = Recording::create(&path, "none", 0).unwrap();
+        let mut samples = rec.add_channel::<Sample>().unwrap();
+        let mut estimates = rec.add_channel::<Estimate>().unwrap();
+        for k in 0..50 {
+            let s = Sample {
+                seq: k,
+                pw_us: k as f64,
+                ..Sample::default()
+            };
+            rec.write(&mut samples, &s).unwrap();
+            let e = Estimate {
+                seq: k,
+                tau_pf_nm: -(k as f64),
+                ..Estimate::default()
+            };
+            rec.write(&mut estimates, &e).unwrap();
+        }
+        rec.metadata("session", BTreeMap::from([("seed".into(), "7".into())]))
+            .unwrap();
+        rec.attach("calibration.json", "application/json", b"{}", 1)
+            .unwrap();
+        rec.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::remove_file(&path).unwrap();
+        bytes
+    }
+
+    /// A file written by another tool: its own topic and schema.
+    fn foreign(schema_name: &str, topic: &str, schema: &[u8]) -> Vec<u8> {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        {
+            let mut w = mcap::WriteOptions::new().create(&mut buf).unwrap();
+            let sid = w.add_schema(schema_name, "ros2msg", schema).unwrap();
+            let cid = w.add_channel(sid, topic, "cdr", &BTreeMap::new()).unwrap();
+            let mut data = CDR_HEADER.to_vec();
+            data.extend_from_slice(&[0u8; 8]);
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: cid,
+                    sequence: 0,
+                    log_time: 0,
+                    publish_time: 0,
+                },
+                &data,
+            )
+            .unwrap();
+            w.finish().unwrap();
+        }
+        buf.into_inner()
+    }
+
+    #[test]
+    fn a_recording_reads_back_with_metadata_and_attachments() {
+        let log = SessionLog::from_bytes(Path::new("t.mcap"), &ours("a.mcap")).unwrap();
+        assert_eq!(log.samples.len(), 50);
+        assert_eq!(log.estimates[49].tau_pf_nm, -49.0);
+        assert_eq!(log.metadata["session"]["seed"], "7");
+        assert_eq!(log.attachment("calibration.json").unwrap().data, b"{}");
+        assert!(log.finished);
+    }
+
+    #[test]
+    fn empty_and_non_mcap_files_are_refused() {
+        for bytes in [
+            &b""[..],
+            b"not an mcap file at all",
+            &[0x89, b'M', b'C', b'A'],
+        ] {
+            let err = SessionLog::from_bytes(Path::new("x.mcap"), bytes).unwrap_err();
+            assert!(matches!(err, ReadError::NotMcap { .. }), "{err}");
+        }
+    }
+
+    #[test]
+    fn a_file_from_another_tool_is_named_as_such() {
+        let bytes = foreign("std_msgs/msg/UInt64", "/chatter", b"uint64 data\n");
+        let err = SessionLog::from_bytes(Path::new("ros.mcap"), &bytes).unwrap_err();
+        assert!(matches!(err, ReadError::Foreign { .. }), "{err}");
+        assert!(err.to_string().contains("not a recording of this system"));
+    }
+
+    #[test]
+    fn another_schema_version_is_refused_not_misread() {
+        let newer = format!("{}float64 extra_field\n", Sample::SCHEMA);
+        let bytes = foreign(Sample::SCHEMA_NAME, "/fes/sample", newer.as_bytes());
+        let err = SessionLog::from_bytes(Path::new("v2.mcap"), &bytes).unwrap_err();
+        let text = err.to_string();
+        assert!(matches!(err, ReadError::Schema { .. }), "{text}");
+        assert!(
+            text.contains("different layout") && text.contains("another version"),
+            "{text}"
+        );
+
+        let renamed = foreign(
+            "fes_msgs/msg/SampleV2",
+            "/fes/sample",
+            Sample::SCHEMA.as_bytes(),
+        );
+        let err = SessionLog::from_bytes(Path::new("v2.mcap"), &renamed).unwrap_err();
+        assert!(err.to_string().contains("SampleV2"), "{err}");
+    }
+
+    #[test]
+    fn a_payload_of_the_wrong_size_is_an_error() {
+        // Our schema, but an 8-byte payload.
+        let bytes = foreign(
+            Sample::SCHEMA_NAME,
+            "/fes/sample",
+            Sample::SCHEMA.as_bytes(),
+        );
+        let err = SessionLog::from_bytes(Path::new("short.mcap"), &bytes).unwrap_err();
+        assert!(matches!(err, ReadError::Payload { len: 12, .. }), "{err}");
+    }
+
+    #[test]
+    fn truncated_files_read_up_to_the_cut_or_fail_cleanly() {
+        let bytes = ours("t.mcap");
+        for cut in (0..bytes.len()).step_by(7) {
+            match SessionLog::from_bytes(Path::new("cut.mcap"), &bytes[..cut]) {
+                // A file read to the end of its data section has every message.
+                Ok(log) => assert!(
+                    !log.finished || (log.samples.len() == 50 && log.estimates.len() == 50),
+                    "cut {cut}"
+                ),
+                Err(e) => assert!(!e.to_string().is_empty()),
+            }
+        }
+    }
+
+    #[test]
+    fn flipped_bytes_never_panic() {
+        let bytes = ours("f.mcap");
+        for at in 0..bytes.len() {
+            let mut damaged = bytes.clone();
+            damaged[at] ^= 0xA5;
+            // Any outcome but a panic: a clear error, or values read from a flipped payload.
+            let _ = SessionLog::from_bytes(Path::new("flip.mcap"), &damaged);
+        }
     }
 }

@@ -15,9 +15,7 @@ use std::path::{Path, PathBuf};
 use hdrhistogram::Histogram;
 
 use fes_shared::config::TICK_S;
-use fes_shared::messages::{
-    Estimate, Process, Sample, Status, estimate_flags, sample_flags, status_flags,
-};
+use fes_shared::messages::{Estimate, Process, Sample, estimate_flags, sample_flags};
 use fes_shared::model;
 
 use crate::figures::{self, Corner, Figure, FigureError, Panel, Series, XAxis, percentile_points};
@@ -100,13 +98,6 @@ fn rmse(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
         n += 1;
     }
     (n > 0).then(|| (sum / n as f64).sqrt())
-}
-
-fn final_status(log: &SessionLog, p: Process) -> Option<&Status> {
-    log.statuses
-        .iter()
-        .rev()
-        .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
 }
 
 fn hops(log: &SessionLog) -> HopHistograms {
@@ -301,7 +292,7 @@ fn summary(log: &SessionLog, source: &Path, ticks: &[Tick<'_>], h: &HopHistogram
     let _ = writeln!(md, "| session time | {session_s:.1} s |");
     let _ = writeln!(md, "| wall time | {wall_s:.1} s |");
     let _ = writeln!(md, "| samples | {} |", log.samples.len());
-    let acq = final_status(log, Process::Acquisition);
+    let acq = log.final_status(Process::Acquisition);
     let misses = acq.map_or_else(
         || {
             log.samples

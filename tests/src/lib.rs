@@ -8,11 +8,9 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+pub use fes_recorder::reading::SessionLog;
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::ipc::file_prefix;
-use fes_shared::messages::{
-    Calibration, Command as Cmd, Estimate, Message, Process, Sample, Status, status_flags,
-};
 
 /// Serialises the tests that run a whole pipeline: one pipeline's real-time processes would
 /// otherwise preempt another's on a two-core machine, and "no deadline misses" is a claim about a
@@ -274,61 +272,15 @@ impl StallProbe {
     }
 }
 
-/// Every message of a recording, decoded per topic.
-#[derive(Debug, Default)]
-pub struct Decoded {
-    pub samples: Vec<Sample>,
-    pub estimates: Vec<Estimate>,
-    pub commands: Vec<Cmd>,
-    pub calibrations: Vec<Calibration>,
-    pub statuses: Vec<Status>,
-    pub summary_present: bool,
+/// Every message of a recording, decoded by the recorder's own reader; panics with its error.
+pub fn read_recording(path: &Path) -> SessionLog {
+    SessionLog::read(path).unwrap_or_else(|e| panic!("{e}"))
 }
 
-impl Decoded {
-    /// The final status (sent at a clean exit) of process `p`, if it sent one.
-    pub fn final_status(&self, p: Process) -> Option<Status> {
-        self.statuses
-            .iter()
-            .rev()
-            .find(|s| s.process == p as u32 && s.flags & status_flags::FINAL != 0)
-            .copied()
-    }
-}
-
-fn decode<M: Message>(data: &[u8], out: &mut Vec<M>) {
-    assert_eq!(&data[..4], &[0, 1, 0, 0], "CDR header");
-    out.push(
-        M::from_bytes(&data[4..])
-            .unwrap_or_else(|| panic!("{} has the wrong size", M::SCHEMA_NAME)),
-    );
-}
-
-pub fn read_recording(path: &Path) -> Decoded {
+/// True if the recording ends with its summary section (indexed readers can open it).
+pub fn has_summary(path: &Path) -> bool {
     let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("read {}: {e}", path.display()));
-    let mut d = Decoded::default();
-    for m in mcap::MessageStream::new(&bytes).expect("valid MCAP") {
-        let m = m.expect("every record decodes");
-        let schema = m
-            .channel
-            .schema
-            .as_ref()
-            .expect("every channel has a schema");
-        assert_eq!(schema.encoding, "ros2msg");
-        assert_eq!(m.channel.message_encoding, "cdr");
-        match m.channel.topic.as_str() {
-            "/fes/sample" => decode(&m.data, &mut d.samples),
-            "/fes/estimate" => decode(&m.data, &mut d.estimates),
-            "/fes/command" => decode(&m.data, &mut d.commands),
-            "/fes/calibration" => decode(&m.data, &mut d.calibrations),
-            "/fes/status" => decode(&m.data, &mut d.statuses),
-            other => panic!("unexpected topic {other}"),
-        }
-    }
-    d.summary_present = mcap::Summary::read(&bytes)
-        .expect("summary readable")
-        .is_some();
-    d
+    mcap::Summary::read(&bytes).is_ok_and(|s| s.is_some())
 }
 
 /// Writes a config file for a test into its namespace directory.

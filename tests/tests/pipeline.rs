@@ -12,7 +12,7 @@ use fes_estimator::offline::evaluate::calibrate;
 use fes_estimator::offline::trial::Trial;
 use fes_shared::config::{Config, TICK_NS};
 use fes_shared::messages::{Process, sample_flags};
-use fes_tests::{Launch, Namespace, StallProbe, read_recording, write_config};
+use fes_tests::{Launch, Namespace, StallProbe, has_summary, read_recording, write_config};
 
 /// One whole cycle of the default protocol (four stimulations, 64.4 s of session) plus its
 /// lead-in, in real time: the 10 ms budget is the one the lab runs with.
@@ -64,7 +64,10 @@ fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behi
     );
 
     let rec = read_recording(&run.recording());
-    assert!(rec.summary_present, "the recording was not finished");
+    assert!(
+        has_summary(&run.recording()),
+        "the recording was not finished"
+    );
 
     // Every tick has a sample, in order, without gaps...
     let n = rec.samples.len() as u64;
@@ -277,7 +280,10 @@ fn sigterm_to_the_launcher_stops_the_session_safely_and_finishes_the_recording()
         );
     }
     let rec = read_recording(&run.recording());
-    assert!(rec.summary_present, "recording not finished after SIGTERM");
+    assert!(
+        has_summary(&run.recording()),
+        "recording not finished after SIGTERM"
+    );
     assert!(rec.samples.len() > 100);
     // The estimator and the controller were still running when acquisition stopped: they
     // answered its last sample.

@@ -7,7 +7,7 @@ use std::time::Duration;
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::ipc::Ipc;
 use fes_shared::messages::{Process, Sample, Status, status_flags};
-use fes_tests::{Namespace, bin_dir, read_recording, write_config};
+use fes_tests::{Namespace, bin_dir, has_summary, read_recording, write_config};
 
 #[test]
 fn after_kill_9_at_most_a_second_is_lost_and_the_file_is_recovered() {
@@ -79,7 +79,7 @@ fn after_kill_9_at_most_a_second_is_lost_and_the_file_is_recovered() {
     );
     let rec = read_recording(&recovered);
     assert!(
-        rec.summary_present,
+        has_summary(&recovered),
         "the recovered file must be finished and indexed"
     );
     let last = rec.samples.last().expect("samples survived");

@@ -6,7 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
-use fes_shared::messages::{Message, Sample};
+use fes_recorder::reading::SessionLog;
 
 /// One row of a trial.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -55,7 +55,7 @@ pub enum TrialError {
     },
     #[error("{path}: no data rows")]
     Empty { path: PathBuf },
-    #[error("{path}: not a readable MCAP recording of this project: {message}")]
+    #[error("{message}")]
     Mcap { path: PathBuf, message: String },
 }
 
@@ -146,41 +146,28 @@ impl Trial {
     }
 
     pub fn from_mcap(path: &Path, bytes: &[u8]) -> Result<Self, TrialError> {
-        let bad = |message: String| TrialError::Mcap {
+        let log = SessionLog::from_bytes(path, bytes).map_err(|e| TrialError::Mcap {
             path: path.into(),
-            message,
-        };
-        let mut rows = Vec::new();
-        let stream = mcap::MessageStream::new(bytes).map_err(|e| bad(e.to_string()))?;
-        for m in stream {
-            let m = m.map_err(|e| bad(e.to_string()))?;
-            if m.channel.topic != "/fes/sample" {
-                continue;
-            }
-            let schema = m.channel.schema.as_ref().map(|s| s.name.as_str());
-            if schema != Some(Sample::SCHEMA_NAME) {
-                return Err(bad(format!(
-                    "/fes/sample has schema {schema:?}, expected {}",
-                    Sample::SCHEMA_NAME
-                )));
-            }
-            let s = m
-                .data
-                .get(4..)
-                .and_then(Sample::from_bytes)
-                .ok_or_else(|| bad(format!("a sample of {} bytes", m.data.len())))?;
-            rows.push(Row {
+            message: e.to_string(),
+        })?;
+        let rows: Vec<Row> = log
+            .samples
+            .iter()
+            .map(|s| Row {
                 t_s: s.seq as f64 * fes_shared::config::TICK_S,
                 pw_us: s.pw_us,
                 z_nm: s.z_nm,
                 truth_nm: s.tau_fes_true_nm.is_finite().then_some(s.tau_fes_true_nm),
                 disturbed: crate::calibration::disturbed(s.flags),
-            });
-        }
+            })
+            .collect();
         if rows.is_empty() {
             return Err(TrialError::Empty { path: path.into() });
         }
-        let stimulations_per_cycle = recorded_config(bytes).map(|c| c.protocol.peaks_us.len());
+        let stimulations_per_cycle = log
+            .config_toml()
+            .and_then(|t| toml::from_str::<fes_shared::Config>(t).ok())
+            .map(|c| c.protocol.peaks_us.len());
         Ok(Self {
             rows,
             stimulations_per_cycle,
@@ -225,17 +212,6 @@ impl Trial {
         }
         None
     }
-}
-
-fn recorded_config(bytes: &[u8]) -> Option<fes_shared::Config> {
-    let summary = mcap::Summary::read(bytes).ok()??;
-    for idx in &summary.metadata_indexes {
-        if idx.name == "config" {
-            let md = mcap::read::metadata(bytes, idx).ok()?;
-            return toml::from_str(md.metadata.get("toml")?).ok();
-        }
-    }
-    None
 }
 
 #[cfg(test)]
