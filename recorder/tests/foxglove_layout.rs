@@ -6,7 +6,10 @@ use fes_recorder::recording::topic_of;
 use fes_shared::messages::{Calibration, Command, Estimate, Message, Sample, Status};
 
 fn field_names<M: Message>() -> (String, Vec<String>) {
-    (topic_of::<M>(), fields::<M>().into_iter().map(|f| f.name).collect())
+    (
+        topic_of::<M>(),
+        fields::<M>().into_iter().map(|f| f.name).collect(),
+    )
 }
 
 #[test]
@@ -28,10 +31,18 @@ fn every_path_of_the_layout_exists_in_a_recording() {
     let mut checked = 0;
     for (id, panel) in panels {
         if let Some(topic) = panel.get("topicPath").and_then(|t| t.as_str()) {
-            assert!(known.iter().any(|(t, _)| t == topic), "{id}: no topic {topic}");
+            assert!(
+                known.iter().any(|(t, _)| t == topic),
+                "{id}: no topic {topic}"
+            );
             checked += 1;
         }
-        for p in panel.get("paths").and_then(|p| p.as_array()).into_iter().flatten() {
+        for p in panel
+            .get("paths")
+            .and_then(|p| p.as_array())
+            .into_iter()
+            .flatten()
+        {
             let value = p["value"].as_str().unwrap();
             let (topic, field) = value.split_once('.').unwrap();
             let field = field.split('[').next().unwrap();
@@ -39,7 +50,10 @@ fn every_path_of_the_layout_exists_in_a_recording() {
                 .iter()
                 .find(|(t, _)| t == topic)
                 .unwrap_or_else(|| panic!("{id}: no topic {topic}"));
-            assert!(names.iter().any(|n| n == field), "{id}: {topic} has no {field}");
+            assert!(
+                names.iter().any(|n| n == field),
+                "{id}: {topic} has no {field}"
+            );
             checked += 1;
         }
     }
