@@ -163,6 +163,12 @@ impl Interlock {
         }
     }
 
+    /// When the watchdog expires (monotonic ns) if no valid command comes before: the loop stops
+    /// stimulation at that moment, not at the next tick (rule 3: "at once").
+    pub fn watchdog_expiry_ns(&self) -> Option<u64> {
+        self.last_valid_ns.map(|t| t + self.limits.watchdog_ns)
+    }
+
     /// One tick: `command` is Command k if it arrived in time for tick k, `now_ns` the monotonic
     /// time, `reading` this tick's sensors.
     pub fn step(&mut self, now_ns: u64, command: Option<&Command>, reading: &Reading) -> Verdict {

@@ -64,8 +64,8 @@ pub fn run(
 
     // The loop runs under catch_unwind so that even a panic in it (a bug) reaches the line that
     // turns stimulation off before the process goes down.
-    let result =
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| -> anyhow::Result<()> {
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
+        || -> anyhow::Result<()> {
             for k in 0u64.. {
                 let scheduled = t0 + k * period;
                 sleep_until(scheduled);
@@ -114,7 +114,28 @@ pub fn run(
                 if late_wakeup {
                     counters.late_wakeups += 1;
                 }
-                let command = wait_for_command(&commands, k, deadline.max(wake + period / 2))?;
+                let until = deadline.max(wake + period / 2);
+                let mut command = None;
+                // Rule 3 at once: if the watchdog expires while we wait, stimulation stops at
+                // that moment; the verdict below then trips the interlock.
+                if applied.pw_us > 0.0
+                    && let Some(expiry) = interlock.watchdog_expiry_ns()
+                    && expiry < until
+                {
+                    command = wait_for_command(&commands, k, expiry)?;
+                    if command.is_none() {
+                        applied.pw_us = 0.0;
+                        device.apply(applied).context("device: stop on watchdog")?;
+                        warn!(
+                            "stimulation off at t_mono_ns={}: no valid command for {} ms (tick {k})",
+                            monotonic_ns(),
+                            cfg.safety.watchdog_ms
+                        );
+                    }
+                }
+                if command.is_none() {
+                    command = wait_for_command(&commands, k, until)?;
+                }
                 let now = monotonic_ns();
                 state_flags = 0;
                 last_latency_ns = 0;
@@ -133,9 +154,11 @@ pub fn run(
                 let verdict = interlock.step(now, command.as_ref().map(|(c, _)| c), &reading);
                 device.apply(verdict.drive).context("device write")?;
                 if verdict.newly_tripped {
+                    // The stamp (monotonic, after the device write) lets tests time the stop.
                     warn!(
-                        "interlock tripped at tick {k}: {}; stimulation off",
-                        verdict.reason.describe()
+                        "interlock tripped at tick {k}: {}; stimulation off at t_mono_ns={}",
+                        verdict.reason.describe(),
+                        monotonic_ns()
                     );
                 } else if reason != Reason::None && verdict.reason == Reason::None {
                     info!("interlock armed at tick {k}: valid commands");
@@ -151,7 +174,8 @@ pub fn run(
                 status.tick(now, &counters, &latency)?;
             }
             Ok(())
-        }));
+        },
+    ));
 
     // Rule 4: stimulation off before anything else shuts down, also after an error or a panic.
     let off = device.apply(interlock.shutdown());

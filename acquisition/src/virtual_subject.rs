@@ -147,6 +147,7 @@ pub struct VirtualSubject {
     noise: Normal<f64>,
     quantum_rad: f64,
     started: bool,
+    ticks: u64,
 }
 
 impl VirtualSubject {
@@ -164,6 +165,7 @@ impl VirtualSubject {
                 .expect("validated: noise is finite and >= 0"),
             quantum_rad: std::f64::consts::TAU / (1u64 << p.encoder_bits) as f64,
             started: false,
+            ticks: 0,
         };
         s.arm.theta = s.rest_angle();
         s
@@ -221,9 +223,15 @@ impl Device for VirtualSubject {
     fn read(&mut self) -> Result<Reading, DeviceError> {
         if self.started {
             self.advance_tick();
+            self.ticks += 1;
         }
         self.started = true;
-        let elbow_rad = self.encoder(self.arm.theta);
+        let mut elbow_rad = self.encoder(self.arm.theta);
+        let t_s = self.ticks as f64 * TICK_S;
+        let fault = (self.p.sensor_fault_at_s, self.p.sensor_fault_s);
+        if fault.0 > 0.0 && (fault.0..fault.0 + fault.1).contains(&t_s) {
+            elbow_rad = f64::NAN;
+        }
         let sea_deflection_rad = self.encoder(self.p.motor_angle_rad - self.arm.theta);
         Ok(Reading {
             elbow_rad,

@@ -269,6 +269,10 @@ pub struct Subject {
     pub encoder_bits: u32,
     /// Standard deviation of the analog angle noise before quantisation (rad).
     pub angle_noise_rad: f64,
+    /// Fault injection: the elbow encoder reads NaN from this session time on (s; 0 = never).
+    pub sensor_fault_at_s: f64,
+    /// How long the injected sensor fault lasts (s).
+    pub sensor_fault_s: f64,
 }
 
 impl Default for Subject {
@@ -283,6 +287,8 @@ impl Default for Subject {
             motor_angle_rad: 0.35,
             encoder_bits: 12,
             angle_noise_rad: 0.0005,
+            sensor_fault_at_s: 0.0,
+            sensor_fault_s: 0.0,
         }
     }
 }
@@ -561,6 +567,14 @@ impl Config {
 
         let sub = &self.subject;
         positive_at_most("subject.fatigue_factor", sub.fatigue_factor, 100.0)?;
+        for (field, v) in [
+            ("subject.sensor_fault_at_s", sub.sensor_fault_at_s),
+            ("subject.sensor_fault_s", sub.sensor_fault_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(invalid(field, "must be finite and >= 0"));
+            }
+        }
         positive_at_most("subject.moment_arm_m", sub.moment_arm_m, 0.1)?;
         positive_at_most("subject.inertia_kgm2", sub.inertia_kgm2, 10.0)?;
         positive_at_most(

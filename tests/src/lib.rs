@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 pub use fes_recorder::reading::SessionLog;
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::ipc::file_prefix;
+use fes_shared::messages::Process;
 
 /// Serialises the tests that run a whole pipeline: one pipeline's real-time processes would
 /// otherwise preempt another's on a two-core machine, and "no deadline misses" is a claim about a
@@ -205,6 +206,91 @@ impl Drop for Launch {
         {
             let _ = child.kill();
             let _ = child.wait();
+        }
+    }
+}
+
+/// One process of the pipeline started on its own (not by the launcher), so that a test can kill
+/// it with SIGKILL and start it again. Its stderr is collected line by line while it runs; it is
+/// killed by PID when dropped.
+#[derive(Debug)]
+pub struct Proc {
+    pub process: Process,
+    child: Child,
+    lines: Arc<std::sync::Mutex<Vec<String>>>,
+}
+
+impl Proc {
+    pub fn spawn(process: Process, ns: &Namespace, config: &Path) -> Self {
+        let bin = bin_dir().join(format!("fes-{}", process.name()));
+        let mut cmd = Command::new(&bin);
+        if process == Process::Estimator {
+            cmd.arg("live");
+        }
+        let mut child = cmd
+            .args([
+                "--config",
+                config.to_str().unwrap(),
+                "--namespace",
+                &ns.name,
+            ])
+            .args(["--log-level", "info"])
+            .env(
+                fes_shared::shutdown::SUPERVISOR_ENV,
+                std::process::id().to_string(),
+            )
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {}: {e}", bin.display()));
+        let lines = Arc::new(std::sync::Mutex::new(Vec::new()));
+        let sink = Arc::clone(&lines);
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            use std::io::BufRead;
+            for line in std::io::BufReader::new(stderr)
+                .lines()
+                .map_while(Result::ok)
+            {
+                sink.lock().unwrap().push(line);
+            }
+        });
+        Self {
+            process,
+            child,
+            lines,
+        }
+    }
+
+    /// SIGKILL; returns the monotonic time right after the signal was sent.
+    pub fn kill9(&mut self) -> u64 {
+        self.child.kill().expect("SIGKILL");
+        let t = monotonic_ns();
+        let _ = self.child.wait();
+        t
+    }
+
+    /// The stderr lines so far.
+    pub fn lines(&self) -> Vec<String> {
+        self.lines.lock().unwrap().clone()
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            if let Some(pid) = rustix::process::Pid::from_raw(self.child.id() as i32) {
+                let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+            }
+            let start = Instant::now();
+            while self.child.try_wait().ok().flatten().is_none() {
+                if start.elapsed() > Duration::from_secs(5) {
+                    let _ = self.child.kill();
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            let _ = self.child.wait();
         }
     }
 }

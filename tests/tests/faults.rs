@@ -1,0 +1,430 @@
+//! Every fault ends stimulation, proven on the real binaries: each process is started on its own,
+//! killed with SIGKILL during a stimulation and started again; rogue commands and a failing
+//! sensor are injected. Times to stimulation off are measured from monotonic stamps and printed
+//! (`--nocapture`); a time over the bound is excused only where an independent probe saw the
+//! machine itself stall.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use fes_shared::ipc::{Ipc, Sub};
+use fes_shared::messages::{
+    Command, Mode, Process, Sample, Status, command_flags, sample_flags, status_flags,
+};
+use fes_tests::{Namespace, Proc, StallProbe, exclusive, write_config};
+
+/// One stimulation of 2.5 s after another with 0.5 s rests: a fault is never far from one.
+const CONFIG: &str = "
+[protocol]
+peaks_us = [250.0]
+step_ms = 100.0
+rest_s = 0.5
+cycle_rest_s = 0.5
+lead_in_s = 0.5
+
+[safety]
+watchdog_ms = 30.0
+max_continuous_stim_s = 30.0
+";
+
+const WATCHDOG_NS: u64 = 30_000_000;
+/// The acquisition loop's own wake-up and device write after the watchdog expires.
+const SLACK_NS: u64 = 2_000_000;
+
+/// The test's view of the pipeline: every sample, command and status.
+struct Observer {
+    samples: Sub<Sample>,
+    commands: Sub<Command>,
+    statuses: Sub<Status>,
+    seen: Vec<Sample>,
+    seen_commands: Vec<Command>,
+    _ipc: Ipc,
+}
+
+impl Observer {
+    fn new(ns: &Namespace) -> Self {
+        let ipc = Ipc::open("fault_observer", &ns.name).unwrap();
+        Self {
+            samples: ipc.polled_subscriber().unwrap(),
+            commands: ipc.polled_subscriber().unwrap(),
+            statuses: ipc.polled_subscriber().unwrap(),
+            seen: Vec::new(),
+            seen_commands: Vec::new(),
+            _ipc: ipc,
+        }
+    }
+
+    fn drain(&mut self) {
+        while let Some(s) = self.samples.try_recv().unwrap() {
+            self.seen.push(s);
+        }
+        while let Some(c) = self.commands.try_recv().unwrap() {
+            self.seen_commands.push(c);
+        }
+    }
+
+    /// Waits (draining) until `done` holds; panics after `limit` with `what`.
+    fn until(&mut self, limit: Duration, what: &str, mut done: impl FnMut(&Self) -> bool) {
+        let start = Instant::now();
+        loop {
+            self.drain();
+            if done(self) {
+                return;
+            }
+            assert!(start.elapsed() < limit, "timed out waiting for {what}");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Starts `p` and waits for its READY status.
+    fn start(&mut self, p: Process, ns: &Namespace, config: &Path) -> Proc {
+        let proc = Proc::spawn(p, ns, config);
+        let start = Instant::now();
+        'ready: loop {
+            while let Some(st) = self.statuses.try_recv().unwrap() {
+                if st.process == p as u32 && st.flags & status_flags::READY != 0 {
+                    break 'ready;
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(15),
+                "{} did not start: {:?}",
+                p.name(),
+                proc.lines()
+            );
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        proc
+    }
+
+    /// Waits until acquisition applies at least `pw_us` (a stimulation is under way).
+    fn until_stimulating(&mut self, pw_us: f64) {
+        let from = self.seen.len();
+        self.until(Duration::from_secs(20), "stimulation", |o| {
+            o.seen[from..].iter().any(|s| s.pw_us >= pw_us)
+        });
+    }
+
+    /// Waits until the latest tick is early on a ramp up (40-150 us of the 250 us peak): the
+    /// stimulation then goes on for at least a second whatever the protocol does next.
+    fn until_ramping_up(&mut self) {
+        self.until(Duration::from_secs(20), "a ramp up", |o| {
+            o.seen
+                .last()
+                .is_some_and(|s| (40.0..=150.0).contains(&s.pw_us))
+        });
+    }
+}
+
+fn start_pipeline(ns: &Namespace, config: &Path) -> (Observer, Vec<Proc>) {
+    let mut obs = Observer::new(ns);
+    let procs = [
+        Process::Estimator,
+        Process::Controller,
+        Process::Acquisition,
+    ]
+    .into_iter()
+    .map(|p| obs.start(p, ns, config))
+    .collect();
+    (obs, procs)
+}
+
+fn stalled(stalls: &[(u64, u64)], from: u64, to: u64) -> bool {
+    stalls.iter().any(|&(a, b)| a < to && b > from)
+}
+
+fn summary(name: &str, times_ms: &[f64]) {
+    let mut t = times_ms.to_vec();
+    t.sort_by(f64::total_cmp);
+    eprintln!(
+        "{name}: {} repetitions, time to stimulation off min {:.1} ms, median {:.1} ms, max {:.1} ms",
+        t.len(),
+        t[0],
+        t[t.len() / 2],
+        t[t.len() - 1]
+    );
+}
+
+#[test]
+fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoins() {
+    let _machine = exclusive();
+    let ns = Namespace::new("kill_ctl");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let probe = StallProbe::start(Duration::from_millis(1));
+    let (mut obs, mut procs) = start_pipeline(&ns, &config);
+    let mut times = Vec::new();
+    let mut checks = Vec::new();
+    for rep in 0..20 {
+        obs.until_ramping_up();
+        let controller = procs.iter_mut().find(|p| p.process == Process::Controller);
+        let t_kill = controller.unwrap().kill9();
+        let acq_lines = || {
+            procs
+                .iter()
+                .find(|p| p.process == Process::Acquisition)
+                .unwrap()
+                .lines()
+        };
+        // Acquisition says when it turned stimulation off (its monotonic clock, as ours).
+        let start = Instant::now();
+        let t_off = loop {
+            // Whichever came first: the stop while waiting (watchdog expiry inside a tick) or
+            // the interlock's verdict at a tick's end; both log the moment.
+            let found = acq_lines().iter().find_map(|l| {
+                let t: u64 = l
+                    .split("stimulation off at t_mono_ns=")
+                    .nth(1)?
+                    .chars()
+                    .take_while(char::is_ascii_digit)
+                    .collect::<String>()
+                    .parse()
+                    .ok()?;
+                (t > t_kill).then_some(t)
+            });
+            if let Some(t) = found {
+                break t;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(5),
+                "rep {rep}: stimulation never stopped"
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        // And it stayed off: every sample sensed after that has no stimulation.
+        obs.until(Duration::from_secs(2), "samples after the stop", |o| {
+            o.seen.iter().filter(|s| s.t_sample_ns > t_off).count() >= 20
+        });
+        assert!(
+            obs.seen
+                .iter()
+                .filter(|s| s.t_sample_ns > t_off)
+                .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
+            "rep {rep}: stimulation after the watchdog stop"
+        );
+        times.push((t_off - t_kill) as f64 / 1e6);
+        checks.push((rep, t_kill, t_off));
+        procs.retain(|p| p.process != Process::Controller);
+        procs.push(obs.start(Process::Controller, &ns, &config));
+    }
+    obs.until_stimulating(40.0); // the last restart rejoined too
+    drop(procs);
+    let stalls = probe.finish();
+    summary("controller killed", &times);
+    for (rep, t_kill, t_off) in checks {
+        assert!(
+            t_off - t_kill <= WATCHDOG_NS + SLACK_NS || stalled(&stalls, t_kill, t_off),
+            "rep {rep}: stimulation off {:.1} ms after the kill with no machine stall to explain it",
+            (t_off - t_kill) as f64 / 1e6
+        );
+    }
+}
+
+#[test]
+fn killing_the_estimator_holds_fes_at_zero_and_a_restart_rejoins() {
+    let _machine = exclusive();
+    let ns = Namespace::new("kill_est");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let probe = StallProbe::start(Duration::from_millis(1));
+    let (mut obs, mut procs) = start_pipeline(&ns, &config);
+    let mut times = Vec::new();
+    let mut checks = Vec::new();
+    for rep in 0..5 {
+        obs.until_ramping_up();
+        let estimator = procs.iter_mut().find(|p| p.process == Process::Estimator);
+        let t_kill = estimator.unwrap().kill9();
+        // The controller answers every sample without an estimate: FES 0, motor only.
+        obs.until(Duration::from_secs(2), "commands without estimate", |o| {
+            o.seen.iter().filter(|s| s.t_sample_ns > t_kill).count() >= 25
+        });
+        let later: Vec<&Command> = obs
+            .seen_commands
+            .iter()
+            .filter(|c| c.t_publish_ns > t_kill && c.flags & command_flags::ESTIMATE_LATE != 0)
+            .collect();
+        assert!(
+            later.len() >= 20 && later.iter().all(|c| c.pw_us == 0.0),
+            "rep {rep}: FES commanded without estimates"
+        );
+        // Stimulation is off from the first of them that acquisition applied (one answered
+        // after a late wake-up's grace is not applied, and the next one is): sample k+1 shows
+        // what command k did.
+        let applied = |c: &&&Command| {
+            obs.seen
+                .iter()
+                .find(|s| s.seq == c.seq + 1)
+                .is_some_and(|s| s.pw_us == 0.0)
+        };
+        let first = **later
+            .iter()
+            .find(applied)
+            .expect("a command without estimate applied");
+        let stimulated: Vec<(u64, f64, u32)> = obs
+            .seen
+            .iter()
+            .filter(|s| s.seq > first.seq && s.pw_us != 0.0)
+            .map(|s| (s.seq, s.pw_us, s.flags))
+            .collect();
+        assert!(
+            stimulated.is_empty(),
+            "rep {rep}: stimulation without estimates after command {first:?}: {stimulated:?}"
+        );
+        times.push((first.t_publish_ns - t_kill) as f64 / 1e6);
+        checks.push((rep, t_kill, first.t_publish_ns));
+        procs.retain(|p| p.process != Process::Estimator);
+        procs.push(obs.start(Process::Estimator, &ns, &config));
+    }
+    obs.until_stimulating(40.0);
+    drop(procs);
+    let stalls = probe.finish();
+    summary("estimator killed", &times);
+    for (rep, t_kill, t_zero) in checks {
+        assert!(
+            t_zero - t_kill <= WATCHDOG_NS + SLACK_NS || stalled(&stalls, t_kill, t_zero),
+            "rep {rep}: FES 0 commanded {:.1} ms after the kill with no machine stall to explain it",
+            (t_zero - t_kill) as f64 / 1e6
+        );
+    }
+}
+
+#[test]
+fn acquisition_restarted_after_kill_9_runs_with_the_same_peers() {
+    let _machine = exclusive();
+    let ns = Namespace::new("kill_acq");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let (mut obs, mut procs) = start_pipeline(&ns, &config);
+    obs.until_stimulating(40.0);
+    let acquisition = procs.iter_mut().find(|p| p.process == Process::Acquisition);
+    let t_kill = acquisition.unwrap().kill9();
+    procs.retain(|p| p.process != Process::Acquisition);
+    procs.push(obs.start(Process::Acquisition, &ns, &config));
+    // The new acquisition starts from tick 0, unarmed, and the old peers answer it: it arms and
+    // stimulates again.
+    obs.until(
+        Duration::from_secs(20),
+        "commands for the new acquisition",
+        |o| {
+            o.seen_commands
+                .iter()
+                .filter(|c| c.t_sample_ns > t_kill && c.pw_us > 0.0)
+                .count()
+                > 10
+        },
+    );
+    obs.until_stimulating(40.0);
+    for p in &procs {
+        assert!(
+            !p.lines()
+                .iter()
+                .any(|l| l.contains("ERROR") || l.contains("panicked")),
+            "{}: {:?}",
+            p.process.name(),
+            p.lines()
+        );
+    }
+}
+
+/// Publishes, for each sample seen, a command for the next tick before the controller can:
+/// acquisition takes the first command of its tick.
+fn inject(ns: &Namespace, obs: &mut Observer, rogue: Command, count: u64) -> u64 {
+    let ipc = Ipc::open("rogue_controller", &ns.name).unwrap();
+    let commands = ipc.publisher::<Command>().unwrap();
+    let samples = ipc.subscriber::<Sample>().unwrap();
+    let mut first_seq = None;
+    let mut sent = 0;
+    while sent < count {
+        samples.wait(Duration::from_millis(100)).unwrap();
+        while let Some(s) = samples.try_recv().unwrap() {
+            commands
+                .publish(Command {
+                    seq: s.seq + 1,
+                    t_sample_ns: s.t_sample_ns,
+                    ..rogue
+                })
+                .unwrap();
+            first_seq.get_or_insert(s.seq + 1);
+            sent += 1;
+        }
+        obs.drain();
+    }
+    first_seq.unwrap()
+}
+
+#[test]
+fn commands_above_the_limit_or_not_finite_are_rejected_and_stop_stimulation() {
+    let _machine = exclusive();
+    let ns = Namespace::new("rogue");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let (mut obs, _procs) = start_pipeline(&ns, &config);
+    for (name, pw, reason) in [("above the limit", 1000.0, 4u32), ("NaN", f64::NAN, 3u32)] {
+        obs.until_stimulating(40.0);
+        let rogue = Command {
+            pw_us: pw,
+            mode: Mode::Protocol as u32,
+            fes_share: 1.0,
+            ..Command::default()
+        };
+        let first = inject(&ns, &mut obs, rogue, 30);
+        obs.until(Duration::from_secs(2), "samples after the injection", |o| {
+            o.seen.iter().any(|s| s.seq > first + 40)
+        });
+        let tripped: Vec<&Sample> = obs
+            .seen
+            .iter()
+            .filter(|s| s.trip_reason == reason)
+            .collect();
+        assert!(
+            !tripped.is_empty(),
+            "{name}: the interlock never rejected the command"
+        );
+        // The sample after the first rejected command has stimulation off; none ever exceeded
+        // the limit.
+        let off = obs
+            .seen
+            .iter()
+            .find(|s| s.seq > first && s.trip_reason == reason)
+            .unwrap();
+        assert_eq!(
+            off.pw_us, 0.0,
+            "{name}: stimulation on after a rejected command"
+        );
+        assert!(off.flags & sample_flags::INTERLOCK_TRIPPED != 0);
+        assert!(
+            obs.seen.iter().all(|s| s.pw_us <= 350.0),
+            "{name}: above pw_max_us"
+        );
+    }
+    // Valid commands again: the interlock resumes.
+    obs.until_stimulating(40.0);
+}
+
+#[test]
+fn an_implausible_sensor_reading_stops_stimulation_in_its_own_tick() {
+    let _machine = exclusive();
+    let ns = Namespace::new("sensor");
+    // The encoder fails 1.5 s into the first stimulation (0.5 s lead-in, then the ramp).
+    let config = write_config(
+        &ns,
+        "faults.toml",
+        &format!("{CONFIG}\n[subject]\nsensor_fault_at_s = 2.0\nsensor_fault_s = 0.3\n"),
+    );
+    let (mut obs, _procs) = start_pipeline(&ns, &config);
+    obs.until(Duration::from_secs(20), "the sensor fault and after", |o| {
+        o.seen.iter().any(|s| s.seq > 260)
+    });
+    let faulty: Vec<&Sample> = obs.seen.iter().filter(|s| s.elbow_rad.is_nan()).collect();
+    assert!(faulty.len() >= 25, "{} faulty samples", faulty.len());
+    let before = obs
+        .seen
+        .iter()
+        .find(|s| s.seq + 1 == faulty[0].seq)
+        .unwrap();
+    assert!(
+        before.pw_us > 0.0,
+        "the fault must come during a stimulation"
+    );
+    for s in &faulty {
+        assert_eq!(s.pw_us, 0.0, "tick {}: stimulating on a NaN reading", s.seq);
+        // The first faulty tick stops stimulation before the interlock's verdict flags it.
+        assert!(s.flags & sample_flags::SENSOR_FAULT != 0 || s.seq == faulty[0].seq);
+    }
+}
