@@ -14,7 +14,8 @@ use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use fes_recorder::figures::{self, Corner, Figure, Panel, Series, XAxis, percentile_points};
+use fes_recorder::figures;
+use fes_recorder::hops::HopHistograms;
 use fes_shared::config::{TICK_NS, WakeMode};
 use fes_shared::ipc::Ipc;
 use fes_shared::latency::percentile_distribution;
@@ -268,6 +269,7 @@ struct PipelineRun {
     ticks: u64,
     jitter: fes_shared::latency::Percentiles,
     cpu_pct: Vec<(String, f64)>,
+    sched_fifo: Vec<(String, bool)>,
 }
 
 fn run_pipeline(
@@ -313,27 +315,13 @@ fn run_pipeline(
         .find(|p| p.extension().is_some_and(|e| e == "mcap"))
         .context("the pipeline run left no recording")?;
     let rec = read_recording(&mcap);
-    let by_seq: std::collections::HashMap<u64, u64> = rec
-        .estimates
-        .iter()
-        .map(|e| (e.seq, e.t_publish_ns))
-        .collect();
     let final_of = |p: Process| rec.final_status(p);
     let acq = final_of(Process::Acquisition).context("no final status from acquisition")?;
+    let hops = HopHistograms::from_log(&rec);
     Ok(PipelineRun {
-        e2e: histogram(
-            rec.samples
-                .iter()
-                .skip(1)
-                .map(|s| s.command_latency_ns)
-                .filter(|&v| v > 0),
-        ),
-        sample_to_estimate: histogram(rec.estimates.iter().map(|e| e.t_publish_ns - e.t_sample_ns)),
-        estimate_to_command: histogram(rec.commands.iter().filter_map(|c| {
-            by_seq
-                .get(&c.seq)
-                .map(|t| c.t_publish_ns.saturating_sub(*t))
-        })),
+        e2e: hops.end_to_end,
+        sample_to_estimate: hops.sample_to_estimate,
+        estimate_to_command: hops.estimate_to_command,
         misses: acq.deadline_misses,
         late_wakeups: acq.late_wakeups,
         ticks: acq.ticks,
@@ -350,6 +338,12 @@ fn run_pipeline(
                         100.0 * s.cpu_ns as f64 / s.uptime_ns.max(1) as f64,
                     )
                 })
+            })
+            .collect(),
+        sched_fifo: Process::ALL
+            .iter()
+            .filter_map(|p| {
+                final_of(*p).map(|s| (p.name().to_string(), s.flags & status_flags::RT_SCHED != 0))
             })
             .collect(),
     })
@@ -379,6 +373,8 @@ struct Report {
     ratio_p99_9: f64,
     cpu_pct: Vec<(String, f64)>,
     baseline_cpu_pct: [f64; 3],
+    /// Whether each pipeline process got SCHED_FIFO (with --rt; false without the privilege).
+    sched_fifo: Vec<(String, bool)>,
 }
 
 fn latency(
@@ -429,25 +425,16 @@ fn latency(
     let title = format!(
         "Latency by percentile, {rate} Hz, {duration} s, rt {rt}, stress {stress}, wake {wake}"
     );
-    let mut panel = Panel::new("percentile", "latency (us)");
-    panel.x_axis = XAxis::Percentile;
-    panel.y_log = true;
-    panel.legend = Corner::UpperLeft;
-    for (label, h) in [
-        ("pipeline end-to-end", &pipe.e2e),
-        ("baseline end-to-end", &base.e2e),
-        ("pipeline sample -> estimate", &pipe.sample_to_estimate),
-        ("pipeline estimate -> command", &pipe.estimate_to_command),
-    ] {
-        panel.series.push(Series::line(label, percentile_points(h)));
-    }
-    figures::write(
-        &Figure {
-            title,
-            panels: vec![panel],
-        },
-        &run_dir.join("percentiles"),
-    )?;
+    let figure = figures::latency_figure(
+        title,
+        &[
+            ("pipeline end-to-end", &pipe.e2e),
+            ("baseline end-to-end", &base.e2e),
+            ("pipeline sample -> estimate", &pipe.sample_to_estimate),
+            ("pipeline estimate -> command", &pipe.estimate_to_command),
+        ],
+    );
+    figures::write(&figure, &run_dir.join("percentiles"))?;
     let (e2e, bl) = (pct(&pipe.e2e), pct(&base.e2e));
     let report = Report {
         rate_hz: rate,
@@ -472,6 +459,7 @@ fn latency(
         ratio_p99_9: e2e.p99_9 as f64 / bl.p99_9.max(1) as f64,
         cpu_pct: pipe.cpu_pct,
         baseline_cpu_pct: base.cpu_pct,
+        sched_fifo: pipe.sched_fifo,
     };
     if json {
         println!("{}", serde_json::to_string(&report)?);
@@ -533,6 +521,17 @@ fn print_table(r: &Report, dir: &Path) {
         "                               baseline: a {:.2}%, b {:.2}%, c {:.2}%",
         r.baseline_cpu_pct[0], r.baseline_cpu_pct[1], r.baseline_cpu_pct[2]
     );
+    let sched: Vec<String> = r
+        .sched_fifo
+        .iter()
+        .map(|(n, fifo)| format!("{n} {}", if *fifo { "SCHED_FIFO" } else { "normal" }))
+        .collect();
+    println!("scheduling (pipeline)          {}", sched.join(", "));
+    if r.rt && r.sched_fifo.iter().any(|(_, f)| !f) {
+        println!(
+            "                               --rt was asked but not permitted: see the README (CAP_SYS_NICE, ulimit -r)"
+        );
+    }
     println!("histograms                     {}", dir.display());
 }
 

@@ -13,7 +13,7 @@ use fes_shared::clock::monotonic_ns;
 use fes_shared::config::{Config, TICK_S};
 use fes_shared::ipc::{Ipc, Pub};
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Calibration, Estimate, Process, Sample};
+use fes_shared::messages::{Calibration, Estimate, Process, Sample, sample_flags};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, STATUS_PERIOD_NS, StatusReporter};
@@ -138,9 +138,15 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
                 let done = match fit_done.take() {
                     Some(done) => done,
                     None => {
-                        warn!(
-                            "calibration fit not done {FIT_DELAY_TICKS} ticks after its cycle; waiting for it"
-                        );
+                        // Expected in a lock-step replay (samples come faster than real
+                        // time); live it delays this tick's estimate.
+                        if sample.flags & sample_flags::REPLAYED != 0 {
+                            info!("waiting for the calibration fit (replay runs ahead of it)");
+                        } else {
+                            warn!(
+                                "calibration fit not done {FIT_DELAY_TICKS} ticks after its cycle; waiting for it"
+                            );
+                        }
                         fitter.results.recv_timeout(FIT_WAIT).map_err(|_| {
                             anyhow::anyhow!(
                                 "the calibration fit did not finish within {FIT_WAIT:?}"

@@ -321,6 +321,23 @@ pub fn percentile_points(h: &hdrhistogram::Histogram<u64>) -> Vec<(f64, f64)> {
     points
 }
 
+/// Latency histograms (ns) by percentile on log axes, one line each (empty ones left out).
+pub fn latency_figure(title: String, hists: &[(&str, &hdrhistogram::Histogram<u64>)]) -> Figure {
+    let mut panel = Panel::new("percentile", "latency (us)");
+    panel.x_axis = XAxis::Percentile;
+    panel.y_log = true;
+    panel.legend = Corner::UpperLeft;
+    for (label, h) in hists.iter().filter(|(_, h)| !h.is_empty()) {
+        panel
+            .series
+            .push(Series::line(*label, percentile_points(h)));
+    }
+    Figure {
+        title,
+        panels: vec![panel],
+    }
+}
+
 /// `1 / (1 - q)` as a percentile: 10 -> "90%", 1000 -> "99.9%".
 pub fn percentile_label(inverse_tail: f64) -> String {
     let q = 100.0 * (1.0 - 1.0 / inverse_tail.max(1.0));

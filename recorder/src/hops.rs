@@ -7,6 +7,8 @@ use hdrhistogram::Histogram;
 use fes_shared::latency::{MAX_TRACKED_NS, percentile_distribution};
 use fes_shared::messages::{Command, Estimate, Sample, command_flags};
 
+use crate::reading::SessionLog;
+
 /// Estimates remembered to pair with their commands (commands follow within a tick or two).
 const RECENT: usize = 64;
 
@@ -52,6 +54,23 @@ impl HopHistograms {
             self.estimate_to_command
                 .saturating_record((c.t_publish_ns - t_est).max(1));
         }
+    }
+
+    /// The hops of a whole recording.
+    pub fn from_log(log: &SessionLog) -> Self {
+        let mut h = Self::default();
+        for s in &log.samples {
+            h.sample(s);
+        }
+        // A command is paired with its recent estimate: feed both in seq order, as they came.
+        let mut commands = log.commands.iter().peekable();
+        for e in &log.estimates {
+            h.estimate(e);
+            while let Some(c) = commands.next_if(|c| c.seq <= e.seq) {
+                h.command(c);
+            }
+        }
+        h
     }
 
     /// `(file name, HdrHistogram percentile distribution)` of each hop, values in us.

@@ -18,7 +18,7 @@ use fes_shared::config::TICK_S;
 use fes_shared::messages::{Estimate, Process, Sample, estimate_flags, sample_flags};
 use fes_shared::model;
 
-use crate::figures::{self, Corner, Figure, FigureError, Panel, Series, XAxis, percentile_points};
+use crate::figures::{self, Corner, Figure, FigureError, Panel, Series};
 use crate::hops::HopHistograms;
 use crate::reading::SessionLog;
 
@@ -98,22 +98,6 @@ fn rmse(pairs: impl Iterator<Item = (f64, f64)>) -> Option<f64> {
         n += 1;
     }
     (n > 0).then(|| (sum / n as f64).sqrt())
-}
-
-fn hops(log: &SessionLog) -> HopHistograms {
-    let mut h = HopHistograms::default();
-    for s in &log.samples {
-        h.sample(s);
-    }
-    // A command is paired with its recent estimate: feed both in seq order, as they came.
-    let mut commands = log.commands.iter().peekable();
-    for e in &log.estimates {
-        h.estimate(e);
-        while let Some(c) = commands.next_if(|c| c.seq <= e.seq) {
-            h.command(c);
-        }
-    }
-    h
 }
 
 fn calibration_figure(log: &SessionLog) -> Option<Figure> {
@@ -229,28 +213,6 @@ fn stimulation_figure(ticks: &[Tick<'_>]) -> Figure {
                 .with(Series::line("FES torque, measured", pts(&|s| s.z_nm)))
                 .with(Series::line("motor torque", pts(&|s| s.motor_nm))),
         ],
-    }
-}
-
-fn latency_figure(h: &HopHistograms) -> Figure {
-    let mut panel = Panel::new("percentile", "latency (us)");
-    panel.x_axis = XAxis::Percentile;
-    panel.y_log = true;
-    panel.legend = Corner::UpperLeft;
-    for (label, hist) in [
-        ("end to end (sample to command)", &h.end_to_end),
-        ("sample -> estimate", &h.sample_to_estimate),
-        ("estimate -> command", &h.estimate_to_command),
-    ] {
-        if !hist.is_empty() {
-            panel
-                .series
-                .push(Series::line(label, percentile_points(hist)));
-        }
-    }
-    Figure {
-        title: "Hop latencies by percentile".into(),
-        panels: vec![panel],
     }
 }
 
@@ -392,12 +354,22 @@ pub fn write_report(
         source,
     })?;
     let ticks = ticks(log);
-    let h = hops(log);
+    let h = HopHistograms::from_log(log);
     let mut figs = vec![
         ("torque", torque_figure(&ticks)),
         ("parameters", parameters_figure(&ticks)),
         ("stimulation", stimulation_figure(&ticks)),
-        ("latency", latency_figure(&h)),
+        (
+            "latency",
+            figures::latency_figure(
+                "Hop latencies by percentile".into(),
+                &[
+                    ("end to end (sample to command)", &h.end_to_end),
+                    ("sample -> estimate", &h.sample_to_estimate),
+                    ("estimate -> command", &h.estimate_to_command),
+                ],
+            ),
+        ),
     ];
     if let Some(f) = calibration_figure(log) {
         figs.insert(0, ("calibration", f));

@@ -11,7 +11,7 @@ use fes_shared::ipc::{Ipc, Sub};
 use fes_shared::messages::{
     Command, Mode, Process, Sample, Status, command_flags, sample_flags, status_flags,
 };
-use fes_tests::{Namespace, Proc, StallProbe, exclusive, write_config};
+use fes_tests::{Launch, Namespace, Proc, StallProbe, exclusive, write_config};
 
 /// One stimulation of 2.5 s after another with 0.5 s rests: a fault is never far from one.
 const CONFIG: &str = "
@@ -133,6 +133,23 @@ fn stalled(stalls: &[(u64, u64)], from: u64, to: u64) -> bool {
     stalls.iter().any(|&(a, b)| a < to && b > from)
 }
 
+/// Prints the times from fault to stimulation off, and checks each against `bound_ns` unless the
+/// probe saw the machine stall in between. `checks` holds (repetition, fault time, off time).
+fn check_times(name: &str, checks: &[(usize, u64, u64)], stalls: &[(u64, u64)], bound_ns: u64) {
+    let times: Vec<f64> = checks
+        .iter()
+        .map(|(_, a, b)| (b - a) as f64 / 1e6)
+        .collect();
+    summary(name, &times);
+    for &(rep, t_fault, t_off) in checks {
+        assert!(
+            t_off - t_fault <= bound_ns || stalled(stalls, t_fault, t_off),
+            "{name}, rep {rep}: stimulation off {:.1} ms after the fault with no machine stall to explain it",
+            (t_off - t_fault) as f64 / 1e6
+        );
+    }
+}
+
 fn summary(name: &str, times_ms: &[f64]) {
     let mut t = times_ms.to_vec();
     t.sort_by(f64::total_cmp);
@@ -152,7 +169,6 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
     let config = write_config(&ns, "faults.toml", CONFIG);
     let probe = StallProbe::start(Duration::from_millis(1));
     let (mut obs, mut procs) = start_pipeline(&ns, &config);
-    let mut times = Vec::new();
     let mut checks = Vec::new();
     for rep in 0..20 {
         obs.until_ramping_up();
@@ -201,7 +217,6 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
                 .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
             "rep {rep}: stimulation after the watchdog stop"
         );
-        times.push((t_off - t_kill) as f64 / 1e6);
         checks.push((rep, t_kill, t_off));
         procs.retain(|p| p.process != Process::Controller);
         procs.push(obs.start(Process::Controller, &ns, &config));
@@ -209,14 +224,12 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
     obs.until_stimulating(40.0); // the last restart rejoined too
     drop(procs);
     let stalls = probe.finish();
-    summary("controller killed", &times);
-    for (rep, t_kill, t_off) in checks {
-        assert!(
-            t_off - t_kill <= WATCHDOG_NS + SLACK_NS || stalled(&stalls, t_kill, t_off),
-            "rep {rep}: stimulation off {:.1} ms after the kill with no machine stall to explain it",
-            (t_off - t_kill) as f64 / 1e6
-        );
-    }
+    check_times(
+        "controller killed",
+        &checks,
+        &stalls,
+        WATCHDOG_NS + SLACK_NS,
+    );
 }
 
 #[test]
@@ -226,7 +239,6 @@ fn killing_the_estimator_holds_fes_at_zero_and_a_restart_rejoins() {
     let config = write_config(&ns, "faults.toml", CONFIG);
     let probe = StallProbe::start(Duration::from_millis(1));
     let (mut obs, mut procs) = start_pipeline(&ns, &config);
-    let mut times = Vec::new();
     let mut checks = Vec::new();
     for rep in 0..5 {
         obs.until_ramping_up();
@@ -268,7 +280,6 @@ fn killing_the_estimator_holds_fes_at_zero_and_a_restart_rejoins() {
             stimulated.is_empty(),
             "rep {rep}: stimulation without estimates after command {first:?}: {stimulated:?}"
         );
-        times.push((first.t_publish_ns - t_kill) as f64 / 1e6);
         checks.push((rep, t_kill, first.t_publish_ns));
         procs.retain(|p| p.process != Process::Estimator);
         procs.push(obs.start(Process::Estimator, &ns, &config));
@@ -276,14 +287,7 @@ fn killing_the_estimator_holds_fes_at_zero_and_a_restart_rejoins() {
     obs.until_stimulating(40.0);
     drop(procs);
     let stalls = probe.finish();
-    summary("estimator killed", &times);
-    for (rep, t_kill, t_zero) in checks {
-        assert!(
-            t_zero - t_kill <= WATCHDOG_NS + SLACK_NS || stalled(&stalls, t_kill, t_zero),
-            "rep {rep}: FES 0 commanded {:.1} ms after the kill with no machine stall to explain it",
-            (t_zero - t_kill) as f64 / 1e6
-        );
-    }
+    check_times("estimator killed", &checks, &stalls, WATCHDOG_NS + SLACK_NS);
 }
 
 #[test]
@@ -427,4 +431,31 @@ fn an_implausible_sensor_reading_stops_stimulation_in_its_own_tick() {
         // The first faulty tick stops stimulation before the interlock's verdict flags it.
         assert!(s.flags & sample_flags::SENSOR_FAULT != 0 || s.seq == faulty[0].seq);
     }
+}
+
+#[test]
+fn a_session_starts_cleanly_over_the_remains_of_a_crashed_one() {
+    let _machine = exclusive();
+    let ns = Namespace::new("stale");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let (mut obs, mut procs) = start_pipeline(&ns, &config);
+    obs.until_stimulating(40.0);
+    // Every process of the session dies at once, leaving its nodes and shared memory behind.
+    for p in &mut procs {
+        p.kill9();
+    }
+    drop(obs);
+    assert!(
+        !ns.leftover_files().is_empty(),
+        "a crash leaves files: the test must see them"
+    );
+    // The next session in the same namespace cleans the dead nodes, runs, and leaves nothing.
+    let run = Launch::start(&ns, &config, 3.0).wait(Duration::from_secs(60));
+    assert!(
+        run.status.success(),
+        "session after a crash failed:\n{}",
+        run.stderr
+    );
+    let left = ns.leftover_files();
+    assert!(left.is_empty(), "left behind: {left:?}");
 }
