@@ -19,7 +19,8 @@ mod supervisor;
 pub struct Args {
     #[command(flatten)]
     pub common: fes_shared::cli::CommonArgs,
-    /// Wall-clock seconds to run; without it the session runs until Ctrl-C or SIGTERM.
+    /// Wall-clock seconds to run; without it the session runs until Ctrl-C or SIGTERM (a replay
+    /// also ends when its file is done).
     #[arg(long)]
     pub duration: Option<f64>,
     /// Directory for the recording and the summary (created if missing).

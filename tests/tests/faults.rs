@@ -405,7 +405,8 @@ fn commands_above_the_limit_or_not_finite_are_rejected_and_stop_stimulation() {
 fn an_implausible_sensor_reading_stops_stimulation_in_its_own_tick() {
     let _machine = exclusive();
     let ns = Namespace::new("sensor");
-    // The encoder fails 1.5 s into the first stimulation (0.5 s lead-in, then the ramp).
+    // The encoder fails for 0.3 s, 1.5 s into the first stimulation (0.5 s lead-in, then the
+    // ramp).
     let config = write_config(
         &ns,
         "faults.toml",
@@ -417,14 +418,16 @@ fn an_implausible_sensor_reading_stops_stimulation_in_its_own_tick() {
     });
     let faulty: Vec<&Sample> = obs.seen.iter().filter(|s| s.elbow_rad.is_nan()).collect();
     assert!(faulty.len() >= 25, "{} faulty samples", faulty.len());
-    let before = obs
-        .seen
+    // The controller kept asking for stimulation through the fault (more valid commands than it
+    // takes to re-arm after a trip): only the sensor rule can hold it at 0.
+    let asked = obs
+        .seen_commands
         .iter()
-        .find(|s| s.seq + 1 == faulty[0].seq)
-        .unwrap();
+        .filter(|c| c.pw_us > 0.0 && faulty.iter().any(|s| s.seq == c.seq))
+        .count();
     assert!(
-        before.pw_us > 0.0,
-        "the fault must come during a stimulation"
+        asked >= 20,
+        "the controller asked for stimulation in only {asked} faulty ticks"
     );
     for s in &faulty {
         assert_eq!(s.pw_us, 0.0, "tick {}: stimulating on a NaN reading", s.seq);
