@@ -14,9 +14,11 @@ use tracing::{info, warn};
 use fes_recorder::reading::SessionLog;
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::config::{Config, ReplayPace};
-use fes_shared::ipc::{Ipc, Sub};
+use fes_shared::ipc::Ipc;
 use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Command, Process, Sample, sample_flags};
+
+use crate::tick_loop::wait_for_command;
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, StatusReporter};
@@ -76,15 +78,16 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
 
     let period = cfg.device.wall_tick_ns();
     let lockstep = cfg.device.replay_pace == ReplayPace::Lockstep;
-    let first_seq = log.samples[0].seq;
     let t0 = monotonic_ns() + START_DELAY_NS;
     let mut last_latency_ns = 0;
-    for recorded in &log.samples {
+    // Paced by position in the file, not by seq: a recording whose acquisition was restarted
+    // starts its seq again from 0.
+    for (i, recorded) in log.samples.iter().enumerate() {
         if shutdown.requested() {
             break;
         }
         let k = recorded.seq;
-        let scheduled = t0 + (k - first_seq) * period;
+        let scheduled = t0 + i as u64 * period;
         if !lockstep {
             sleep_until(scheduled);
         }
@@ -103,7 +106,7 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
             (scheduled + period).max(wake + period / 2)
         };
         match wait_for_command(&commands, k, until)? {
-            Some(arrived) => {
+            Some((_, arrived)) => {
                 last_latency_ns = arrived - wake;
                 latency.record(Hop::EndToEnd, last_latency_ns);
                 if !lockstep && arrived > scheduled + period {
@@ -132,20 +135,4 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
     );
     status.finish(&counters, &latency)?;
     Ok(())
-}
-
-/// Waits for Command `k` until `until_ns`; returns its arrival time.
-fn wait_for_command(commands: &Sub<Command>, k: u64, until_ns: u64) -> anyhow::Result<Option<u64>> {
-    loop {
-        while let Some(c) = commands.try_recv()? {
-            if c.seq == k {
-                return Ok(Some(monotonic_ns()));
-            }
-        }
-        let now = monotonic_ns();
-        if now >= until_ns {
-            return Ok(None);
-        }
-        commands.wait_answer(Duration::from_nanos(until_ns - now))?;
-    }
 }

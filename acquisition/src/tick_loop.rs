@@ -200,8 +200,8 @@ pub fn run(
 }
 
 /// Waits for Command `k` until `until_ns`; returns it with its arrival time. Older commands
-/// (answers to earlier ticks that came late) are discarded.
-fn wait_for_command(
+/// (answers to earlier ticks that came late) are discarded. The replay source waits the same way.
+pub(crate) fn wait_for_command(
     commands: &Sub<Command>,
     k: u64,
     until_ns: u64,
