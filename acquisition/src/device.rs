@@ -11,13 +11,43 @@ pub struct Reading {
     pub tau_fes_true_nm: f64,
 }
 
+/// What the motor does for the next period.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Motor {
+    /// Hold the motor's current angle: the arm rests on the SEA spring. The safe state, and the
+    /// stationary motor of the paper's protocol.
+    #[default]
+    Hold,
+    /// Drive this SEA torque on the arm (N.m, positive in flexion).
+    Torque(f64),
+}
+
+impl Motor {
+    /// The commanded torque, 0 while holding.
+    pub fn torque_nm(self) -> f64 {
+        match self {
+            Self::Hold => 0.0,
+            Self::Torque(nm) => nm,
+        }
+    }
+}
+
 /// What acquisition applies for the next period, after the interlock.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Drive {
     /// Stimulation pulse width (us); 0 = no pulses.
     pub pw_us: f64,
-    /// Motor torque (N.m); a stationary motor holds its angle instead.
-    pub motor_nm: f64,
+    pub motor: Motor,
+}
+
+impl Drive {
+    /// Stimulation at `pw_us` with the motor holding.
+    pub fn stimulation(pw_us: f64) -> Self {
+        Self {
+            pw_us,
+            motor: Motor::Hold,
+        }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -8,7 +8,7 @@
 use fes_shared::config::{HARD_PW_LIMIT_US, Safety, TICK_S};
 use fes_shared::messages::{Command, Mode, sample_flags};
 
-use crate::device::{Drive, Reading};
+use crate::device::{Drive, Motor, Reading};
 
 /// Why stimulation is held at 0, as carried in `Sample::trip_reason`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -177,11 +177,16 @@ impl Interlock {
             Some((c, Ok(()))) => {
                 self.last_valid_ns = Some(now_ns);
                 self.valid_streak = self.valid_streak.saturating_add(1);
-                let stimulate =
-                    matches!(Mode::from_u32(c.mode), Some(Mode::Protocol | Mode::Assist));
+                let mode = Mode::from_u32(c.mode);
+                let stimulate = matches!(mode, Some(Mode::Protocol | Mode::Assist));
                 self.requested = Drive {
                     pw_us: if stimulate { c.pw_us } else { 0.0 },
-                    motor_nm: c.motor_nm,
+                    // Only assist drives the motor's torque; every other mode holds its angle.
+                    motor: if mode == Some(Mode::Assist) {
+                        Motor::Torque(c.motor_nm)
+                    } else {
+                        Motor::Hold
+                    },
                 };
             }
             Some((_, Err(reason))) => fault = Some(reason),
@@ -238,12 +243,13 @@ impl Interlock {
         }
         self.applied_pw_us = pw;
 
-        let motor_nm = if self.trip == Reason::None {
-            self.requested
-                .motor_nm
-                .clamp(-self.limits.motor_max_nm, self.limits.motor_max_nm)
-        } else {
-            0.0
+        // A trip holds the motor where it is: the arm rests on the SEA instead of dropping.
+        let motor = match self.requested.motor {
+            Motor::Torque(nm) if self.trip == Reason::None => {
+                flags |= sample_flags::MOTOR_TORQUE;
+                Motor::Torque(nm.clamp(-self.limits.motor_max_nm, self.limits.motor_max_nm))
+            }
+            _ => Motor::Hold,
         };
         match self.trip {
             Reason::None => {}
@@ -254,10 +260,7 @@ impl Interlock {
             _ => flags |= sample_flags::INTERLOCK_TRIPPED,
         }
         Verdict {
-            drive: Drive {
-                pw_us: pw,
-                motor_nm,
-            },
+            drive: Drive { pw_us: pw, motor },
             flags,
             reason: self.trip,
             newly_tripped,
@@ -518,5 +521,45 @@ mod tests {
             );
             assert_eq!(v.drive.pw_us, 0.0);
         }
+    }
+
+    #[test]
+    fn only_assist_drives_the_motor_and_a_trip_holds_it() {
+        let assist = |pw_us, motor_nm| Command {
+            pw_us,
+            motor_nm,
+            mode: Mode::Assist as u32,
+            ..Command::default()
+        };
+        let mut il = Interlock::new(limits());
+        let mut t = 0;
+        let v = run(&mut il, &mut t, 40, Some(assist(100.0, 1.5)));
+        assert_eq!(v.drive.motor, Motor::Torque(1.5));
+        assert!(v.flags & sample_flags::MOTOR_TORQUE != 0);
+        // The protocol's motor is stationary whatever the command says.
+        let v = run(
+            &mut il,
+            &mut t,
+            1,
+            Some(Command {
+                motor_nm: 1.5,
+                ..cmd(100.0)
+            }),
+        );
+        assert_eq!(v.drive.motor, Motor::Hold);
+        assert_eq!(v.flags & sample_flags::MOTOR_TORQUE, 0);
+        // A fault (here the watchdog) stops stimulation and holds the motor, not torque 0: a
+        // dropped torque would let the arm fall.
+        run(&mut il, &mut t, 40, Some(assist(100.0, 1.5)));
+        let v = run(&mut il, &mut t, 4, None);
+        assert_eq!((v.drive.pw_us, v.drive.motor), (0.0, Motor::Hold));
+        let v = run(
+            &mut il,
+            &mut t,
+            1,
+            Some(assist(100.0, limits().motor_max_nm + 1.0)),
+        );
+        assert_eq!(v.reason, Reason::CommandOutOfRange);
+        assert_eq!(v.drive.motor, Motor::Hold);
     }
 }

@@ -8,7 +8,7 @@ use tracing::{info, warn};
 
 use fes_acquisition::device::{Device, Drive};
 use fes_acquisition::interlock::{Interlock, Limits, Reason};
-use fes_acquisition::torque::ArmModel;
+use fes_acquisition::torque::MeasuredTorque;
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, Sub};
@@ -33,7 +33,7 @@ pub fn run(
     let commands = ipc.subscriber::<Command>()?;
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
 
-    let arm = ArmModel::from_config(&cfg.subject);
+    let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut interlock = Interlock::new(Limits::from_config(&cfg.safety));
     let mut latency = Latency::new();
     let mut counters = Counters::default();
@@ -83,7 +83,7 @@ pub fn run(
                         .context("device: stop on sensor fault")?;
                     applied.pw_us = 0.0;
                 }
-                let t = arm.torques(&reading);
+                let t = eq6.step(&reading);
                 let mut flags = simulated | state_flags;
                 if applied.pw_us > 0.0 {
                     flags |= sample_flags::STIMULATING;
@@ -98,7 +98,7 @@ pub fn run(
                     tau_g_nm: t.tau_g_nm,
                     tau_a_nm: t.tau_a_nm,
                     z_nm: t.z_nm,
-                    motor_nm: applied.motor_nm,
+                    motor_nm: applied.motor.torque_nm(),
                     tau_fes_true_nm: reading.tau_fes_true_nm,
                     command_latency_ns: last_latency_ns,
                     flags,

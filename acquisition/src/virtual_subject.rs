@@ -1,9 +1,11 @@
-//! The virtual subject: a person's biceps under FES on an elbow held by a stationary motor.
+//! The virtual subject: a person's biceps under FES on an elbow driven by a motor through an SEA.
 //!
 //! Muscle: Ding et al. (2007) pulse-width force model with the Ding et al. (2003) fatigue and
 //! recovery dynamics, simulated in its own units (newtons, seconds, 50 Hz pulses) and turned into
 //! elbow torque by an effective moment arm at the end, so the published dynamics stay intact.
-//! Arm: inertia, viscous damping and gravity, coupled to the motor through the SEA spring.
+//! Arm: inertia, viscous damping and gravity, coupled to the motor through the SEA spring. The
+//! motor either holds its angle (the paper's stationary motor, and the safe state) or drives an
+//! SEA torque through its own torque loop, a first-order lag of `motor_time_constant_s`.
 //! Sensors: elbow and SEA encoders with analog noise and quantisation. Every draw comes from one
 //! seeded PCG generator: a session is repeatable from its seed.
 
@@ -13,7 +15,7 @@ use rand_pcg::Pcg64Mcg;
 
 use fes_shared::config::{Subject, TICK_S};
 
-use crate::device::{Device, DeviceError, Drive, Reading};
+use crate::device::{Device, DeviceError, Drive, Motor, Reading};
 
 /// Published parameters of the force model (seconds, newtons).
 mod ding {
@@ -129,14 +131,16 @@ impl Muscle {
     }
 }
 
-/// Elbow joint state.
+/// Elbow joint and motor state.
 #[derive(Debug, Clone, Copy)]
 struct Arm {
     theta: f64,
     omega: f64,
+    /// Motor-side angle of the SEA (rad).
+    motor: f64,
 }
 
-/// The whole virtual subject on the stationary motor, as a [`Device`].
+/// The whole virtual subject on the motor, as a [`Device`].
 #[derive(Debug)]
 pub struct VirtualSubject {
     p: Subject,
@@ -158,6 +162,7 @@ impl VirtualSubject {
             arm: Arm {
                 theta: p.motor_angle_rad,
                 omega: 0.0,
+                motor: p.motor_angle_rad,
             },
             drive: Drive::default(),
             rng: Pcg64Mcg::seed_from_u64(seed),
@@ -194,16 +199,33 @@ impl VirtualSubject {
         self.muscle.force_n() * self.p.moment_arm_m
     }
 
+    /// True torque of the SEA on the arm (N.m, positive in flexion).
+    pub fn sea_torque_nm(&self) -> f64 {
+        self.p.sea_stiffness_nm_per_rad * (self.arm.motor - self.arm.theta)
+    }
+
+    /// True elbow angle (rad).
+    pub fn elbow_rad(&self) -> f64 {
+        self.arm.theta
+    }
+
     /// Advances the subject by one tick with the current drive.
     pub fn advance_tick(&mut self) {
         let p = &self.p;
         for _ in 0..SUBSTEPS {
             self.muscle.substep(SUBSTEP_S, self.drive.pw_us);
             let tau_f = self.muscle.force_n() * p.moment_arm_m;
-            let tau_a = p.sea_stiffness_nm_per_rad * (p.motor_angle_rad - self.arm.theta);
+            let k = p.sea_stiffness_nm_per_rad;
+            let tau_a = k * (self.arm.motor - self.arm.theta);
             let tau_g = p.gravity_nm * self.arm.theta.sin();
             let acc =
                 (tau_f + tau_a - tau_g - p.damping_nms_per_rad * self.arm.omega) / p.inertia_kgm2;
+            if let Motor::Torque(nm) = self.drive.motor {
+                // The torque loop moves the motor with the arm and closes the deflection error.
+                let deflection_error = nm / k - (self.arm.motor - self.arm.theta);
+                self.arm.motor +=
+                    SUBSTEP_S * (self.arm.omega + deflection_error / p.motor_time_constant_s);
+            }
             self.arm.omega += SUBSTEP_S * acc;
             self.arm.theta += SUBSTEP_S * self.arm.omega;
         }
@@ -232,7 +254,7 @@ impl Device for VirtualSubject {
         if fault.0 > 0.0 && (fault.0..fault.0 + fault.1).contains(&t_s) {
             elbow_rad = f64::NAN;
         }
-        let sea_deflection_rad = self.encoder(self.p.motor_angle_rad - self.arm.theta);
+        let sea_deflection_rad = self.encoder(self.arm.motor - self.arm.theta);
         Ok(Reading {
             elbow_rad,
             sea_deflection_rad,
@@ -249,7 +271,7 @@ impl Device for VirtualSubject {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::torque::ArmModel;
+    use crate::torque::MeasuredTorque;
 
     /// Force after `seconds` of constant stimulation from rest (N).
     fn force_after(pw_us: f64, seconds: f64) -> f64 {
@@ -260,11 +282,7 @@ mod tests {
             },
             1,
         );
-        s.apply(Drive {
-            pw_us,
-            motor_nm: 0.0,
-        })
-        .unwrap();
+        s.apply(Drive::stimulation(pw_us)).unwrap();
         for _ in 0..(seconds / TICK_S) as usize {
             s.advance_tick();
         }
@@ -293,23 +311,20 @@ mod tests {
     #[test]
     fn torque_is_in_the_elbow_range_and_z_measures_it() {
         let mut s = VirtualSubject::new(&Subject::default(), 3);
-        let arm = ArmModel::from_config(&Subject::default());
-        s.apply(Drive {
-            pw_us: 300.0,
-            motor_nm: 0.0,
-        })
-        .unwrap();
+        let mut eq6 = MeasuredTorque::new(&Subject::default());
+        s.apply(Drive::stimulation(300.0)).unwrap();
         let mut last = None;
         for _ in 0..200 {
-            last = Some(s.read().unwrap());
+            let r = s.read().unwrap();
+            last = Some((r, eq6.step(&r)));
         }
-        let r = last.unwrap();
+        let (r, t) = last.unwrap();
         assert!(
             (2.0..4.0).contains(&r.tau_fes_true_nm),
             "torque {} N.m",
             r.tau_fes_true_nm
         );
-        let z = arm.torques(&r).z_nm;
+        let z = t.z_nm;
         assert!(
             (z - r.tau_fes_true_nm).abs() < 0.15,
             "z {z} vs true {}",
@@ -320,11 +335,7 @@ mod tests {
     /// Peak torque of a 3.6 s stimulation at 300 us.
     fn stimulate(s: &mut VirtualSubject, on_ticks: usize, off_ticks: usize) -> f64 {
         let mut peak: f64 = 0.0;
-        s.apply(Drive {
-            pw_us: 300.0,
-            motor_nm: 0.0,
-        })
-        .unwrap();
+        s.apply(Drive::stimulation(300.0)).unwrap();
         for _ in 0..on_ticks {
             s.advance_tick();
             peak = peak.max(s.fes_torque_nm());
@@ -385,6 +396,38 @@ mod tests {
         assert!(
             strong < mild - 0.1,
             "mild kept {mild:.2}, strong kept {strong:.2}"
+        );
+    }
+
+    #[test]
+    fn a_torque_controlled_motor_moves_the_arm_and_a_hold_keeps_it_there() {
+        let p = Subject::default();
+        let mut s = VirtualSubject::new(&p, 1);
+        let tau = 1.5;
+        s.apply(Drive {
+            pw_us: 0.0,
+            motor: Motor::Torque(tau),
+        })
+        .unwrap();
+        for _ in 0..500 {
+            s.advance_tick();
+        }
+        // At rest the SEA torque balances gravity: g sin(theta) = tau.
+        let expected = (tau / p.gravity_nm).asin();
+        assert!(
+            (s.sea_torque_nm() - tau).abs() < 1e-3,
+            "{}",
+            s.sea_torque_nm()
+        );
+        assert!((s.elbow_rad() - expected).abs() < 1e-3, "{}", s.elbow_rad());
+        s.apply(Drive::default()).unwrap();
+        for _ in 0..500 {
+            s.advance_tick();
+        }
+        assert!(
+            (s.elbow_rad() - expected).abs() < 1e-3,
+            "held at {}",
+            s.elbow_rad()
         );
     }
 

@@ -5,6 +5,7 @@
 //! Nothing here does I/O on the 100 Hz path except the clock; the algorithms live in the process
 //! crates as pure structs, and this crate only gives them a common language.
 
+pub mod arm;
 pub mod cli;
 pub mod clock;
 pub mod config;

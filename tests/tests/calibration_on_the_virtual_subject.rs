@@ -3,7 +3,7 @@
 //! must describe the subject's real recruitment curve.
 
 use fes_acquisition::device::{Device, Drive};
-use fes_acquisition::torque::ArmModel;
+use fes_acquisition::torque::MeasuredTorque;
 use fes_acquisition::virtual_subject::VirtualSubject;
 use fes_controller::protocol::Protocol;
 use fes_estimator::calibration::Calibrator;
@@ -16,7 +16,7 @@ fn the_first_cycle_calibrates_a_model_of_the_subject() {
     let cfg = Config::default();
     let protocol = Protocol::new(&cfg.protocol);
     let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
-    let arm = ArmModel::from_config(&cfg.subject);
+    let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut calibrator = Calibrator::new(cfg.protocol.peaks_us.len(), 500, 8192);
 
     let mut cycle = None;
@@ -25,18 +25,13 @@ fn the_first_cycle_calibrates_a_model_of_the_subject() {
     for k in 0..protocol.cycle_ticks() + 1000 {
         let reading = subject.read().unwrap();
         peak_true = peak_true.max(reading.tau_fes_true_nm);
-        let z = arm.torques(&reading).z_nm;
+        let z = eq6.step(&reading).z_nm;
         if let Some(c) = calibrator.step(k, pw, z, false) {
             cycle = Some(c);
             break;
         }
         pw = protocol.at(k).pw_us;
-        subject
-            .apply(Drive {
-                pw_us: pw,
-                motor_nm: 0.0,
-            })
-            .unwrap();
+        subject.apply(Drive::stimulation(pw)).unwrap();
     }
     let cycle = cycle.expect("the first cycle completes within one cycle time");
     let fit = fit_logistic(&cycle.points).unwrap();

@@ -11,7 +11,7 @@ use std::cell::Cell;
 
 use fes_acquisition::device::Device;
 use fes_acquisition::interlock::{Interlock, Limits};
-use fes_acquisition::torque::ArmModel;
+use fes_acquisition::torque::MeasuredTorque;
 use fes_acquisition::virtual_subject::VirtualSubject;
 use fes_controller::control::{Controller, Plan};
 use fes_controller::protocol::Protocol;
@@ -76,7 +76,7 @@ fn check(wake: Wake, tag: &str) {
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, &rt).unwrap();
 
     let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
-    let arm = ArmModel::from_config(&cfg.subject);
+    let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut interlock = Interlock::new(Limits::from_config(&cfg.safety));
     let mut model = Model::new(&cfg.estimator, [3.0, 0.03, 0.0, 220.0], cfg.session.seed);
     let mut controller = Controller::new(Plan::Protocol(Protocol::new(&cfg.protocol)));
@@ -89,7 +89,7 @@ fn check(wake: Wake, tag: &str) {
     let mut tick = |k: u64| {
         let now = monotonic_ns();
         let reading = subject.read().unwrap();
-        let t = arm.torques(&reading);
+        let t = eq6.step(&reading);
         samples_out
             .publish(Sample {
                 seq: k,

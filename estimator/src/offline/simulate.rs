@@ -7,7 +7,7 @@
 use std::fmt::Write as _;
 
 use fes_acquisition::device::{Device, Drive};
-use fes_acquisition::torque::ArmModel;
+use fes_acquisition::torque::MeasuredTorque;
 use fes_acquisition::virtual_subject::VirtualSubject;
 use fes_controller::protocol::Protocol;
 use fes_shared::config::{Config, Protocol as ProtocolConfig, TICK_S};
@@ -44,7 +44,7 @@ pub fn simulate(preset: &str, seed: u64) -> Result<Trial, UnknownPreset> {
     let ticks = (cfg.protocol.lead_in_s / TICK_S) as u64
         + protocol.cycle_ticks() * cfg.protocol.cycles as u64;
     let mut subject = VirtualSubject::new(&cfg.subject, seed);
-    let arm = ArmModel::from_config(&cfg.subject);
+    let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut rows = Vec::with_capacity(ticks as usize);
     let mut pw = 0.0;
     for k in 0..ticks {
@@ -52,16 +52,13 @@ pub fn simulate(preset: &str, seed: u64) -> Result<Trial, UnknownPreset> {
         rows.push(Row {
             t_s: k as f64 * TICK_S,
             pw_us: pw,
-            z_nm: arm.torques(&r).z_nm,
+            z_nm: eq6.step(&r).z_nm,
             truth_nm: Some(r.tau_fes_true_nm),
             disturbed: false,
         });
         pw = protocol.at(k).pw_us;
         subject
-            .apply(Drive {
-                pw_us: pw,
-                motor_nm: 0.0,
-            })
+            .apply(Drive::stimulation(pw))
             .expect("the virtual subject never fails");
     }
     Ok(Trial {

@@ -24,6 +24,8 @@ pub mod sample_flags {
     /// Republished from a recording by acquisition's replay source: nothing was sensed or
     /// applied at this tick.
     pub const REPLAYED: u32 = 1 << 7;
+    /// The motor drove `motor_nm` on the arm (assist); without this bit it held its angle.
+    pub const MOTOR_TORQUE: u32 = 1 << 8;
     /// The interlock, not the controller, decided this tick's stimulation.
     pub const DISTURBED: u32 = INTERLOCK_TRIPPED | FORCED_REST;
 }
@@ -50,7 +52,8 @@ pub struct Sample {
     pub tau_a_nm: f64,
     /// Measured FES torque, eq. 6 of the paper: `tau_g - tau_a` (N.m).
     pub z_nm: f64,
-    /// Motor torque applied after the interlock (N.m); the stationary motor holds its angle.
+    /// Motor torque commanded after the interlock (N.m); 0 while the motor holds its angle
+    /// (`MOTOR_TORQUE` clear).
     pub motor_nm: f64,
     /// True FES torque of the virtual subject (N.m); NaN on real hardware. For evaluation only:
     /// no process may use it to estimate or control.
