@@ -1,7 +1,13 @@
 //! The command for one tick, from the sample, the estimate and the mode.
 
-use fes_shared::messages::{Command, Estimate, Mode, Sample, command_flags};
+use fes_shared::arm::ArmModel;
+use fes_shared::config::{Assist as AssistConfig, Config, Protocol as ProtocolConfig, Safety};
+use fes_shared::messages::{
+    Calibration, Command, Estimate, Mode, Sample, command_flags, estimate_flags, sample_flags,
+};
+use fes_shared::model::Params;
 
+use crate::assist::Assist;
 use crate::protocol::Protocol;
 
 /// What the controller does this session.
@@ -11,16 +17,83 @@ pub enum Plan {
     Idle,
     /// The paper's protocol.
     Protocol(Protocol),
+    /// The protocol until the estimator has calibrated, then assist-as-needed.
+    Assist(AssistPlan),
+}
+
+/// The pieces of an assist session.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AssistPlan {
+    /// Runs until the first calibrated estimate (cycles repeat if a calibration fails).
+    pub calibration: Protocol,
+    pub assist: AssistConfig,
+    pub arm: ArmModel,
+    pub safety: Safety,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("unknown controller mode '{0}' (known: protocol, assist, idle)")]
+pub struct UnknownMode(pub String);
+
+impl Plan {
+    /// The plan `controller.mode` names.
+    pub fn from_config(cfg: &Config) -> Result<Self, UnknownMode> {
+        Ok(match cfg.controller.mode.as_str() {
+            "protocol" => Self::Protocol(Protocol::new(&cfg.protocol)),
+            "assist" => Self::Assist(AssistPlan {
+                calibration: Protocol::new(&ProtocolConfig {
+                    cycles: 0,
+                    ..cfg.protocol.clone()
+                }),
+                assist: cfg.assist.clone(),
+                arm: ArmModel::from_config(&cfg.subject),
+                safety: cfg.safety.clone(),
+            }),
+            "idle" => Self::Idle,
+            other => return Err(UnknownMode(other.into())),
+        })
+    }
 }
 
 #[derive(Debug, Clone)]
 pub struct Controller {
     plan: Plan,
+    /// The calibrated model, from the estimator's Calibration.
+    x_cal: Option<Params>,
+    /// The running exercise, once an assist session has calibrated.
+    assist: Option<Assist>,
+    /// Pulse width of the last command (the assist's rate limit starts from it).
+    last_pw_us: f64,
+    /// Mode of the last command ([`Mode`] as u32).
+    last_mode: u32,
 }
 
 impl Controller {
     pub fn new(plan: Plan) -> Self {
-        Self { plan }
+        Self {
+            plan,
+            x_cal: None,
+            assist: None,
+            last_pw_us: 0.0,
+            last_mode: Mode::Idle as u32,
+        }
+    }
+
+    /// The estimator's calibration: the reference of the assist's fatigue index.
+    pub fn calibrated(&mut self, c: &Calibration) {
+        if c.x.iter().all(|v| v.is_finite()) {
+            self.x_cal = Some(c.x);
+        }
+    }
+
+    /// Mode of the last command ([`Mode`] as u32).
+    pub fn last_mode(&self) -> u32 {
+        self.last_mode
+    }
+
+    /// The running exercise, if assist has started.
+    pub fn assist(&self) -> Option<&Assist> {
+        self.assist.as_ref()
     }
 
     /// Command k for Sample k. `estimate` is Estimate k if it arrived in time; without it FES is
@@ -40,13 +113,44 @@ impl Controller {
         };
         match &self.plan {
             Plan::Idle => {}
-            Plan::Protocol(p) => {
-                let phase = p.at(sample.seq);
-                cmd.mode = Mode::Protocol as u32;
-                cmd.pw_us = phase.pw_us;
-                cmd.fes_share = 1.0;
-                if phase.done {
-                    cmd.flags |= command_flags::PROTOCOL_DONE;
+            Plan::Protocol(p) => protocol_step(p, sample, &mut cmd),
+            Plan::Assist(plan) => {
+                if self.assist.is_none()
+                    && let Some(e) = estimate
+                    && e.flags & (estimate_flags::UNCALIBRATED | estimate_flags::INVALID) == 0
+                {
+                    // A restarted controller that missed the Calibration judges fatigue against
+                    // the first parameters it sees.
+                    let x_cal = *self.x_cal.get_or_insert(e.x_avg);
+                    self.assist = Some(Assist::start(
+                        &plan.assist,
+                        plan.arm,
+                        &plan.safety,
+                        x_cal,
+                        sample,
+                        self.last_pw_us,
+                    ));
+                }
+                match &mut self.assist {
+                    None => {
+                        protocol_step(&plan.calibration, sample, &mut cmd);
+                        cmd.flags |= command_flags::CALIBRATING;
+                        cmd.flags &= !command_flags::PROTOCOL_DONE;
+                    }
+                    Some(_) if !sensors_usable(sample) => {
+                        // Nothing to control with: no stimulation, the motor holds.
+                        cmd.mode = Mode::Safe as u32;
+                    }
+                    Some(a) => {
+                        let out = a.step(sample, estimate);
+                        cmd.mode = Mode::Assist as u32;
+                        cmd.pw_us = out.pw_us;
+                        cmd.motor_nm = out.motor_nm;
+                        cmd.needed_nm = out.needed_nm;
+                        cmd.fes_target_nm = out.fes_target_nm;
+                        cmd.fes_share = out.fes_share;
+                        cmd.flags |= out.flags;
+                    }
                 }
             }
         }
@@ -54,8 +158,27 @@ impl Controller {
             cmd.flags |= command_flags::ESTIMATE_LATE;
             cmd.pw_us = 0.0;
         }
+        self.last_pw_us = cmd.pw_us;
+        self.last_mode = cmd.mode;
         cmd
     }
+}
+
+fn protocol_step(p: &Protocol, sample: &Sample, cmd: &mut Command) {
+    let phase = p.at(sample.seq);
+    cmd.mode = Mode::Protocol as u32;
+    cmd.pw_us = phase.pw_us;
+    cmd.fes_share = 1.0;
+    if phase.done {
+        cmd.flags |= command_flags::PROTOCOL_DONE;
+    }
+}
+
+/// The angles assist computes with are there and plausible.
+fn sensors_usable(s: &Sample) -> bool {
+    s.flags & sample_flags::SENSOR_FAULT == 0
+        && s.elbow_rad.is_finite()
+        && s.sea_deflection_rad.is_finite()
 }
 
 #[cfg(test)]
@@ -95,5 +218,66 @@ mod tests {
             ..Sample::default()
         };
         assert_eq!(c.step(&s, Some(&Estimate::default())).pw_us, 0.0);
+    }
+
+    fn calibrated_estimate(seq: u64) -> Estimate {
+        Estimate {
+            seq,
+            x_avg: [3.0, 0.03, 0.0, 220.0],
+            x_pf: [3.0, 0.03, 0.0, 220.0],
+            ..Estimate::default()
+        }
+    }
+
+    #[test]
+    fn assist_calibrates_with_the_protocol_then_assists_and_goes_safe_on_a_sensor_fault() {
+        let cfg = Config {
+            controller: fes_shared::config::Controller {
+                mode: "assist".into(),
+                ..Default::default()
+            },
+            ..Config::default()
+        };
+        let Plan::Assist(plan) = Plan::from_config(&cfg).unwrap() else {
+            panic!("not an assist plan");
+        };
+        let mut c = Controller::new(Plan::Assist(plan.clone()));
+        let k = plan.calibration.stimulation_start(0, 0) + 100;
+        let s = |seq| Sample {
+            seq,
+            elbow_rad: 0.3,
+            ..Sample::default()
+        };
+        let uncalibrated = Estimate {
+            seq: k,
+            flags: estimate_flags::UNCALIBRATED,
+            ..Estimate::default()
+        };
+        let cmd = c.step(&s(k), Some(&uncalibrated));
+        assert_eq!(cmd.mode, Mode::Protocol as u32);
+        assert_eq!(cmd.pw_us, plan.calibration.at(k).pw_us);
+        assert!(cmd.flags & command_flags::CALIBRATING != 0);
+        // The first calibrated estimate starts the exercise.
+        let cmd = c.step(&s(k + 1), Some(&calibrated_estimate(k + 1)));
+        assert_eq!(cmd.mode, Mode::Assist as u32);
+        assert!(cmd.needed_nm > 0.0 && cmd.fes_share > 0.0);
+        assert_eq!(cmd.flags & command_flags::CALIBRATING, 0);
+        let faulty = Sample {
+            flags: sample_flags::SENSOR_FAULT,
+            elbow_rad: f64::NAN,
+            ..s(k + 2)
+        };
+        let cmd = c.step(&faulty, Some(&calibrated_estimate(k + 2)));
+        assert_eq!((cmd.mode, cmd.pw_us), (Mode::Safe as u32, 0.0));
+        assert!(
+            Plan::from_config(&Config {
+                controller: fes_shared::config::Controller {
+                    mode: "asist".into(),
+                    ..Default::default()
+                },
+                ..Config::default()
+            })
+            .is_err()
+        );
     }
 }

@@ -10,7 +10,7 @@ use fes_shared::clock::monotonic_ns;
 use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, wait_any};
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Command, Estimate, Process, Sample};
+use fes_shared::messages::{Calibration, Command, Estimate, Mode, Process, Sample};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, StatusReporter};
@@ -23,6 +23,9 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
         .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
     let samples = ipc.subscriber::<Sample>()?;
     let estimates = ipc.subscriber::<Estimate>()?;
+    // Published just before the first calibrated estimate, and kept in history for a restarted
+    // controller: drained before the estimates, never woken for.
+    let calibrations = ipc.polled_subscriber::<Calibration>()?;
     let commands = ipc.publisher::<Command>()?;
     let mut status = StatusReporter::new(&ipc, Process::Controller, rt)?;
 
@@ -76,6 +79,9 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
                     woke,
                 )?;
             }
+        }
+        while let Some(c) = calibrations.try_recv()? {
+            controller.calibrated(&c);
         }
         while let Some(e) = estimates.try_recv()? {
             match pending {
@@ -138,8 +144,13 @@ fn publish(
     counters: &mut Counters,
     woke: u64,
 ) -> anyhow::Result<()> {
+    let before = (
+        controller.assist().map(|a| a.fatigue().rests()),
+        controller.last_mode(),
+    );
     let cmd = controller.step(sample, estimate);
     let t_pub = commands.publish(cmd)?;
+    log_changes(controller, before, &cmd);
     if let Some(e) = estimate {
         latency.record(Hop::EstimateToCommand, t_pub.saturating_sub(e.t_publish_ns));
     }
@@ -148,4 +159,39 @@ fn publish(
     counters.seq = sample.seq;
     counters.t_sample_ns = sample.t_sample_ns;
     Ok(())
+}
+
+/// Logs what a lab user needs to follow an assist session: its start and every FES rest
+/// (state changes only; nothing per tick).
+fn log_changes(
+    controller: &Controller,
+    (rests_before, mode_before): (Option<u32>, u32),
+    cmd: &Command,
+) {
+    let Some(assist) = controller.assist() else {
+        return;
+    };
+    let fatigue = assist.fatigue();
+    match rests_before {
+        None => info!(
+            "assist started at tick {} (calibrated); FES share {:.2}",
+            cmd.seq, cmd.fes_share
+        ),
+        Some(n) if fatigue.rests() > n => info!(
+            "FES rest {} at tick {}: fatigue index {:.2}; the motor carries the exercise",
+            fatigue.rests(),
+            cmd.seq,
+            fatigue.index()
+        ),
+        _ => {}
+    }
+    let safe = Mode::Safe as u32;
+    if cmd.mode == safe && mode_before != safe {
+        warn!(
+            "tick {}: sensors unusable, safe mode (no FES, motor holds)",
+            cmd.seq
+        );
+    } else if cmd.mode != safe && mode_before == safe {
+        info!("tick {}: sensors usable again, assisting", cmd.seq);
+    }
 }

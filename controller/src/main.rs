@@ -5,7 +5,6 @@ use std::process::ExitCode;
 use clap::Parser;
 
 use fes_controller::control::Plan;
-use fes_controller::protocol::Protocol;
 use fes_shared::cli::CommonArgs;
 use fes_shared::messages::Process;
 use fes_shared::startup;
@@ -24,11 +23,7 @@ struct Args {
 fn run(args: Args) -> anyhow::Result<()> {
     let started = startup::start(&args.common, Process::Controller)?;
     let cfg = &started.cfg;
-    let plan = match cfg.controller.mode.as_str() {
-        "protocol" => Plan::Protocol(Protocol::new(&cfg.protocol)),
-        "idle" => Plan::Idle,
-        other => anyhow::bail!("unknown controller mode '{other}'"),
-    };
+    let plan = Plan::from_config(cfg)?;
     let rt = started.realtime();
     live::run(cfg, plan, &rt, &started.shutdown)
 }

@@ -13,6 +13,10 @@ pub mod command_flags {
     pub const ESTIMATE_INVALID: u32 = 1 << 1;
     /// The protocol has finished all its cycles.
     pub const PROTOCOL_DONE: u32 = 1 << 2;
+    /// Assist: fatigue management rests FES; the motor carries the exercise.
+    pub const FES_REST: u32 = 1 << 3;
+    /// Assist: still calibrating with the protocol's first cycle.
+    pub const CALIBRATING: u32 = 1 << 4;
 }
 
 /// Controller modes, as carried in [`Command::mode`].
