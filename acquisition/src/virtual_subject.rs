@@ -101,6 +101,32 @@ impl Muscle {
         self.a
     }
 
+    /// A / A_rest: Ding's force scaling factor against its rested value (1 = fresh).
+    pub fn a_relative(&self) -> f64 {
+        self.a / ding::A_REST
+    }
+
+    /// The peak force (N) that `seconds` of stimulation at `pw_us` would give this muscle, with
+    /// its present fatigue, starting from no activation: the subject's true FES capacity.
+    pub fn test_force_n(&self, pw_us: f64, seconds: f64) -> f64 {
+        let mut m = Self {
+            drive: 0.0,
+            cn: 0.0,
+            force_n: 0.0,
+            recruited: 0.0,
+            t_s: 0.0,
+            next_pulse_s: 0.0,
+            last_pulse_s: f64::NEG_INFINITY,
+            ..self.clone()
+        };
+        let mut peak: f64 = 0.0;
+        for _ in 0..(seconds / SUBSTEP_S).round() as usize {
+            m.substep(SUBSTEP_S, pw_us);
+            peak = peak.max(m.force_n);
+        }
+        peak
+    }
+
     /// Advances by `dt` seconds with pulses of width `pw_us` (no pulses when 0).
     fn substep(&mut self, dt: f64, pw_us: f64) {
         if self.t_s + 1e-12 >= self.next_pulse_s {
@@ -373,6 +399,31 @@ mod tests {
             recovered > later + 0.5 * (first - later),
             "no recovery: {later:.2} -> {recovered:.2} N.m (fresh {first:.2})"
         );
+    }
+
+    #[test]
+    fn the_capacity_test_sees_fatigue_without_changing_the_subject() {
+        let mut s = VirtualSubject::new(
+            &Subject {
+                fatigue_factor: 15.0,
+                ..Subject::default()
+            },
+            1,
+        );
+        let fresh = s.muscle().test_force_n(300.0, 1.5);
+        // DESIGN.md's ~250 N at 300 us (this is the peak, ripple included).
+        assert!((220.0..320.0).contains(&fresh), "fresh {fresh:.1} N");
+        for _ in 0..10 {
+            stimulate(&mut s, 360, 300);
+        }
+        let before = s.muscle().clone();
+        let tired = s.muscle().test_force_n(300.0, 1.5);
+        assert!(
+            tired < 0.9 * fresh,
+            "fresh {fresh:.1} N, tired {tired:.1} N"
+        );
+        assert!(s.muscle().a_relative() < 1.0);
+        assert_eq!(s.muscle().force_n(), before.force_n());
     }
 
     #[test]

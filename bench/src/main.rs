@@ -2,6 +2,9 @@
 //! the same machine, with the same payloads and wake-up mechanism. Prints per-hop and end-to-end
 //! percentiles, deadline misses, CPU time per process and the ratio pipeline / baseline; writes
 //! HdrHistogram percentile distributions (`.hgrm`) to `--out`.
+//!
+//! `fes-bench assist`: the assist controller in closed loop on the virtual subject, fatigue-managed
+//! against fixed share (see `assist.rs`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode};
@@ -23,12 +26,13 @@ use fes_shared::messages::{Process, Status, status_flags};
 use fes_shared::shutdown::SUPERVISOR_ENV;
 use fes_tests::{Namespace, read_recording};
 
+mod assist;
 mod chain;
 
 #[derive(Debug, Parser)]
 #[command(
     version,
-    about = "Latency benchmark of the FES pipeline beside a raw iceoryx2 baseline"
+    about = "Benchmarks of the FES system: pipeline latency beside a raw iceoryx2 baseline, and the assist controller in closed loop"
 )]
 struct Args {
     #[command(subcommand)]
@@ -58,6 +62,29 @@ enum Cmd {
         /// poll for `rt.spin_us` (200 us) first.
         #[arg(long, value_enum, default_value_t = WakeMode::Event)]
         wake: WakeMode,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Closed-loop evaluation of assist-as-needed on the virtual subject: calibration, then
+    /// --minutes of the [assist] exercise, once with fatigue management and once with a fixed
+    /// FES share, on the same subject and seed. Runs in seconds (no IPC, no wall clock).
+    Assist {
+        /// Session config (its [subject], [protocol], [estimator], [safety] and [assist]).
+        #[arg(long, default_value = "config/assist.toml")]
+        config: PathBuf,
+        /// Minutes of exercise after calibration.
+        #[arg(long, default_value_t = 10.0)]
+        minutes: f64,
+        /// Override the session seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Override subject.fatigue_factor (1 published, 5 moderate, 15 strong).
+        #[arg(long)]
+        fatigue_factor: Option<f64>,
+        /// Directory for per-tick traces (managed.csv, fixed.csv).
+        #[arg(long)]
+        out: Option<PathBuf>,
         /// Print one JSON object instead of the table.
         #[arg(long)]
         json: bool,
@@ -535,6 +562,36 @@ fn print_table(r: &Report, dir: &Path) {
     println!("histograms                     {}", dir.display());
 }
 
+fn assist_evaluation(
+    config: &Path,
+    minutes: f64,
+    seed: Option<u64>,
+    fatigue_factor: Option<f64>,
+    out: Option<&Path>,
+    json: bool,
+) -> anyhow::Result<()> {
+    if !(minutes.is_finite() && minutes > 0.0) {
+        bail!("--minutes must be > 0");
+    }
+    let mut cfg = fes_shared::Config::load(config)?;
+    if let Some(seed) = seed {
+        cfg.session.seed = seed;
+    }
+    if let Some(f) = fatigue_factor {
+        cfg.subject.fatigue_factor = f;
+    }
+    let e = assist::evaluate(&cfg, minutes * 60.0, out)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&e)?);
+    } else {
+        print!("{}", assist::table(&e));
+        if let Some(dir) = out {
+            println!("per-tick traces in {}", dir.display());
+        }
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let result = match Args::parse().command {
         Cmd::Latency {
@@ -546,6 +603,14 @@ fn main() -> ExitCode {
             wake,
             json,
         } => latency(duration, rate, &out, rt, stress, wake, json),
+        Cmd::Assist {
+            config,
+            minutes,
+            seed,
+            fatigue_factor,
+            out,
+            json,
+        } => assist_evaluation(&config, minutes, seed, fatigue_factor, out.as_deref(), json),
         Cmd::ChainNode {
             role,
             namespace,

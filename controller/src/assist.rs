@@ -251,6 +251,11 @@ impl Assist {
         &self.fatigue
     }
 
+    /// The exercise's reference at exercise time `t_s`.
+    pub fn reference(&self, t_s: f64) -> Reference {
+        reference(&self.cfg, self.start_rad, t_s)
+    }
+
     /// Exercise time of a sample (s).
     pub fn time_s(&self, sample: &Sample) -> f64 {
         sample.seq.saturating_sub(self.start_seq) as f64 * TICK_S
@@ -307,7 +312,14 @@ impl Assist {
 
         let (pw, fes_predicted, error) = match usable {
             Some(e) => {
-                let x = e.x_avg;
+                // Back from a rest the estimator's parameters still describe the tired muscle it
+                // saw last: inverting them would over-stimulate the recovered one (measured: three
+                // times the asked torque). Until it has seen the muscle again, the calibrated
+                // model is the better guess, and errs on the side of too little.
+                let x = match self.fatigue.state() {
+                    FatigueState::Resuming { .. } => self.x_cal,
+                    _ => e.x_avg,
+                };
                 let wanted = if fes_target > 0.0 {
                     match model::inverse_clamped(
                         &x,
@@ -329,9 +341,10 @@ impl Assist {
                     rate_limit(self.pw_us, wanted, self.cfg.pw_rate_us_per_s * TICK_S)
                 };
                 let predicted = if pw > 0.0 { capacity_nm(&x, pw) } else { 0.0 };
-                // The estimator's error at the pulse width this sample was taken with.
+                // The estimator's error at the pulse width this sample was taken with:
+                // `tau_pf - tau_model` when the model is x_avg.
                 let error = if sample.pw_us > 0.0 {
-                    (e.tau_pf_nm - e.tau_model_nm).clamp(-x[0].abs(), x[0].abs())
+                    (e.tau_pf_nm - model::torque(&x, sample.pw_us)).clamp(-x[0].abs(), x[0].abs())
                 } else {
                     0.0
                 };
@@ -393,13 +406,15 @@ mod tests {
         }
     }
 
-    fn estimate(x: Params, seq: u64) -> Estimate {
+    /// A perfect estimate for `s`: the particle filter agrees with eq. 1 of `x`.
+    fn estimate(x: Params, s: &Sample) -> Estimate {
+        let tau = model::torque(&x, s.pw_us);
         Estimate {
-            seq,
+            seq: s.seq,
             x_avg: x,
             x_pf: x,
-            tau_pf_nm: 0.0,
-            tau_model_nm: 0.0,
+            tau_pf_nm: tau,
+            tau_model_nm: tau,
             ..Estimate::default()
         }
     }
@@ -438,7 +453,7 @@ mod tests {
         let mut pw = 0.0;
         for k in 0..200 {
             let s = on_reference(&cfg, k, pw);
-            out = a.step(&s, Some(&estimate(X, s.seq)));
+            out = a.step(&s, Some(&estimate(X, &s)));
             pw = out.pw_us;
         }
         let r = reference(&cfg, cfg.min_angle_rad, 199.0 * TICK_S);
@@ -463,9 +478,10 @@ mod tests {
             let mut out = AssistOutput::default();
             for k in 0..200 {
                 let s = on_reference(&cfg, k, 200.0);
+                let perfect = estimate(X, &s);
                 let e = Estimate {
-                    tau_pf_nm: error_nm,
-                    ..estimate(X, s.seq)
+                    tau_pf_nm: perfect.tau_pf_nm + error_nm,
+                    ..perfect
                 };
                 out = a.step(&s, Some(&e));
             }
@@ -482,7 +498,7 @@ mod tests {
         let mut pw = 0.0;
         for k in 0..150 {
             let s = on_reference(&cfg, k, pw);
-            pw = a.step(&s, Some(&estimate(X, s.seq))).pw_us;
+            pw = a.step(&s, Some(&estimate(X, &s))).pw_us;
         }
         assert!(pw > 150.0);
         let s = on_reference(&cfg, 150, pw);
@@ -492,7 +508,7 @@ mod tests {
         let nan = Estimate {
             x_avg: [f64::NAN; 4],
             flags: estimate_flags::INVALID,
-            ..estimate(X, s.seq)
+            ..estimate(X, &s)
         };
         let invalid = a.step(&on_reference(&cfg, 151, 0.0), Some(&nan));
         assert_eq!(invalid.pw_us, 0.0);
@@ -512,7 +528,7 @@ mod tests {
         let (mut pw, mut motor) = (0.0, 0.0);
         for k in 0..2000 {
             let s = on_reference(&cfg, k, pw);
-            let out = a.step(&s, Some(&estimate(X, s.seq)));
+            let out = a.step(&s, Some(&estimate(X, &s)));
             assert!((out.pw_us - pw).abs() <= cfg.pw_rate_us_per_s * TICK_S + 1e-9);
             if k > 0 {
                 assert!((out.motor_nm - motor).abs() <= cfg.motor_rate_nm_per_s * TICK_S + 1e-9);
@@ -534,7 +550,7 @@ mod tests {
         while a.fatigue().rests() == 0 {
             x[0] = X[0] * (1.0 - k as f64 * 1e-5);
             let s = on_reference(&cfg, k, 200.0);
-            let out = a.step(&s, Some(&estimate(x, s.seq)));
+            let out = a.step(&s, Some(&estimate(x, &s)));
             if k % period == period / 4 {
                 shares.push(out.fes_share);
             }
@@ -552,7 +568,7 @@ mod tests {
         let mut out = AssistOutput::default();
         while (k - rest_start) as f64 * TICK_S < cfg.rest_s - 0.01 {
             let s = on_reference(&cfg, k, 0.0);
-            out = a.step(&s, Some(&estimate(x, s.seq)));
+            out = a.step(&s, Some(&estimate(x, &s)));
             if k - rest_start >= 50 {
                 assert_eq!(out.pw_us, 0.0);
             }
@@ -563,7 +579,7 @@ mod tests {
         let mut back = 0.0f64;
         for _ in 0..(cfg.resume_s / TICK_S) as u64 + 2 * period {
             let s = on_reference(&cfg, k, 200.0);
-            out = a.step(&s, Some(&estimate(X, s.seq)));
+            out = a.step(&s, Some(&estimate(X, &s)));
             back = back.max(out.fes_share);
             k += 1;
         }
@@ -582,7 +598,7 @@ mod tests {
         let tired = [1.0, X[1], X[2], X[3]];
         for k in 0..3000 {
             let s = on_reference(&cfg, k, 200.0);
-            let out = a.step(&s, Some(&estimate(tired, s.seq)));
+            let out = a.step(&s, Some(&estimate(tired, &s)));
             if reference(&cfg, cfg.min_angle_rad, k as f64 * TICK_S).fes_phase {
                 assert_eq!(out.fes_share, cfg.fes_share);
             }

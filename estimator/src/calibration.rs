@@ -26,6 +26,11 @@ pub fn disturbed(flags: u32) -> bool {
 /// Samples left out after the interlock disturbed stimulation (0.5 s).
 pub const HOLDOFF_TICKS: u64 = 50;
 
+/// Samples between the end of a calibration cycle and the first estimate of its fit (0.5 s of
+/// session time; the fit takes milliseconds). Fixed, however long the fit took, so that a replay
+/// switches from uncalibrated to calibrated at the same sample and reproduces every estimate.
+pub const FIT_DELAY_TICKS: u64 = 50;
+
 #[derive(Debug, Clone)]
 pub struct Calibrator {
     stimulations_per_cycle: usize,
@@ -55,6 +60,16 @@ impl Calibrator {
             first_seq: None,
             last_seq: 0,
         }
+    }
+
+    /// The collector for the stimulation protocol `p`.
+    pub fn for_protocol(p: &fes_shared::config::Protocol) -> Self {
+        let step_ticks = (p.step_ms * 1e-3 / fes_shared::config::TICK_S).ceil() as usize;
+        let capacity = p.peaks_us.len() * (p.up_steps + p.down_steps) as usize * step_ticks + 64;
+        // Half the protocol's rest: long enough that a trip is not an end, short enough to fit.
+        let min_rest_ticks =
+            (p.rest_s.min(p.cycle_rest_s) * 0.5 / fes_shared::config::TICK_S).max(1.0) as u64;
+        Self::new(p.peaks_us.len(), min_rest_ticks, capacity)
     }
 
     /// Stimulations completed so far in the cycle being collected.

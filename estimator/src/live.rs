@@ -6,11 +6,11 @@ use std::time::Duration;
 
 use tracing::{info, warn};
 
-use fes_estimator::calibration::{Calibrator, CycleData, disturbed};
+use fes_estimator::calibration::{Calibrator, CycleData, FIT_DELAY_TICKS, disturbed};
 use fes_estimator::estimate::{Model, uncalibrated};
 use fes_estimator::fit::{Fit, FitError, fit_logistic};
 use fes_shared::clock::monotonic_ns;
-use fes_shared::config::{Config, TICK_S};
+use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, Pub};
 use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Calibration, Estimate, Process, Sample, sample_flags};
@@ -48,9 +48,6 @@ impl Fitter {
     }
 }
 
-/// Samples between the end of a calibration cycle and the first estimate of its fit (0.5 s of
-/// session time; the fit takes milliseconds).
-pub const FIT_DELAY_TICKS: u64 = 50;
 /// How long the estimator waits, at the due sample, for a fit that is not done yet.
 const FIT_WAIT: Duration = Duration::from_secs(2);
 
@@ -97,11 +94,7 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     let mut status = StatusReporter::new(&ipc, Process::Estimator, rt)?;
 
     let p = &cfg.protocol;
-    let step_ticks = (p.step_ms * 1e-3 / TICK_S).ceil() as usize;
-    let capacity = p.peaks_us.len() * (p.up_steps + p.down_steps) as usize * step_ticks + 64;
-    // Half the protocol's rest: long enough that a trip is not an end, short enough to fit.
-    let min_rest_ticks = (p.rest_s.min(p.cycle_rest_s) * 0.5 / TICK_S).max(1.0) as u64;
-    let mut calibrator = Calibrator::new(p.peaks_us.len(), min_rest_ticks, capacity);
+    let mut calibrator = Calibrator::for_protocol(p);
     let min_points = cfg.estimator.calibration_min_points as usize;
     let mut model: Option<Model> = None;
     // The fit of a finished calibration cycle takes effect at a fixed sample, FIT_DELAY_TICKS

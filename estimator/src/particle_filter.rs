@@ -62,6 +62,7 @@ pub struct PfSettings {
     pub pdf: SensorPdf,
     pub resample_below: f64,
     pub moving_average: usize,
+    pub walk_only_while_stimulating: bool,
 }
 
 impl PfSettings {
@@ -81,6 +82,7 @@ impl PfSettings {
             },
             resample_below: c.resample_below,
             moving_average: c.moving_average.max(1),
+            walk_only_while_stimulating: c.walk_only_while_stimulating,
         }
     }
 }
@@ -174,8 +176,13 @@ impl ParticleFilter {
     pub fn step(&mut self, pw_us: f64, z_nm: f64) -> PfEstimate {
         let n = self.h.len();
         let (alpha, sigma_h) = (self.s.alpha, self.s.sigma_h);
-        // Eq. 4, one parameter at a time: tight loops over contiguous arrays.
-        for (xs, sd) in self.x.iter_mut().zip(self.s.process_sd) {
+        // Eq. 4, one parameter at a time: tight loops over contiguous arrays. Without pulses
+        // only c is observable; optionally a, b and d then stand still.
+        let hold = self.s.walk_only_while_stimulating && pw_us <= 0.0;
+        for (j, (xs, sd)) in self.x.iter_mut().zip(self.s.process_sd).enumerate() {
+            if hold && j != 2 {
+                continue;
+            }
             for x in xs.iter_mut() {
                 let z: f64 = StandardNormal.sample(&mut self.rng);
                 *x += sd * z;

@@ -407,6 +407,10 @@ pub struct ParticleFilter {
     /// Length L of the moving average of eq. 11 (paper: 1000); until L estimates exist, the
     /// average is over those so far.
     pub moving_average: usize,
+    /// Random-walk a, b and d (eq. 4) only at samples taken while stimulating. Without pulses
+    /// eq. 1 gives about c whatever a, b and d are, so the data cannot hold them and over a long
+    /// rest they drift freely (a can go negative and eq. 2 has no answer). false = the paper.
+    pub walk_only_while_stimulating: bool,
 }
 
 impl Default for ParticleFilter {
@@ -422,6 +426,7 @@ impl Default for ParticleFilter {
             sensor_pdf: "product".into(),
             resample_below: 0.5,
             moving_average: 1000,
+            walk_only_while_stimulating: false,
         }
     }
 }
