@@ -5,6 +5,7 @@
 //! - `torque`: measured torque, the particle filter's estimate and the adapted model's (Figs. 4-6);
 //! - `parameters`: the smoothed parameters a, b, c, d over time (Fig. 7);
 //! - `stimulation`: pulse width, FES torque and motor torque;
+//! - `assist` (assist sessions only): needed against delivered torque, the FES share, the elbow;
 //! - `latency`: the hop latencies by percentile;
 //! - `summary.md`: duration, ticks, misses, RMSEs, latency percentiles.
 
@@ -15,7 +16,9 @@ use std::path::{Path, PathBuf};
 use hdrhistogram::Histogram;
 
 use fes_shared::config::TICK_S;
-use fes_shared::messages::{Estimate, Process, Sample, estimate_flags, sample_flags};
+use fes_shared::messages::{
+    Command, Estimate, Mode, Process, Sample, command_flags, estimate_flags, sample_flags,
+};
 use fes_shared::model;
 
 use crate::figures::{self, Corner, Figure, FigureError, Panel, Series};
@@ -216,6 +219,109 @@ fn stimulation_figure(ticks: &[Tick<'_>]) -> Figure {
     }
 }
 
+/// An assist command with what its period delivered: the torque on the arm at the next sample,
+/// FES plus SEA (true FES on the virtual subject, measured by eq. 6 on hardware).
+struct Assisted<'a> {
+    t_s: f64,
+    command: &'a Command,
+    next: &'a Sample,
+}
+
+impl Assisted<'_> {
+    fn delivered_nm(&self) -> f64 {
+        let fes = if self.next.tau_fes_true_nm.is_finite() {
+            self.next.tau_fes_true_nm
+        } else {
+            self.next.z_nm
+        };
+        fes + self.next.tau_a_nm
+    }
+}
+
+fn assisted(log: &SessionLog) -> Vec<Assisted<'_>> {
+    let first = log.samples.first().map_or(0, |s| s.seq);
+    let samples: BTreeMap<u64, &Sample> = log.samples.iter().map(|s| (s.seq, s)).collect();
+    log.commands
+        .iter()
+        .filter(|c| c.mode == Mode::Assist as u32)
+        .filter_map(|c| {
+            Some(Assisted {
+                t_s: c.seq.saturating_sub(first) as f64 * TICK_S,
+                command: c,
+                next: samples.get(&(c.seq + 1))?,
+            })
+        })
+        .collect()
+}
+
+fn assist_figure(a: &[Assisted<'_>]) -> Figure {
+    let pts = |f: &dyn Fn(&Assisted<'_>) -> f64| -> Vec<(f64, f64)> {
+        let p: Vec<(f64, f64)> = a.iter().map(|x| (x.t_s, f(x))).collect();
+        decimate(&p, MAX_POINTS)
+    };
+    Figure {
+        title: "Assist-as-needed".into(),
+        panels: vec![
+            Panel::new("session time (s)", "torque (N.m)")
+                .with(Series::line("needed", pts(&|x| x.command.needed_nm)))
+                .with(Series::line(
+                    "delivered (FES + SEA)",
+                    pts(&|x| x.delivered_nm()),
+                ))
+                .with(Series::line(
+                    "FES target",
+                    pts(&|x| x.command.fes_target_nm),
+                )),
+            Panel::new("session time (s)", "FES share").with(Series::line(
+                "commanded share",
+                pts(&|x| x.command.fes_share),
+            )),
+            Panel::new("session time (s)", "elbow (rad)")
+                .with(Series::line("elbow angle", pts(&|x| x.next.elbow_rad))),
+        ],
+    }
+}
+
+fn assist_summary(a: &[Assisted<'_>]) -> String {
+    let mut md = String::from("\n## Assist\n\n");
+    let peak = a
+        .iter()
+        .map(|x| x.command.needed_nm.abs())
+        .fold(0.0, f64::max);
+    let err = rmse(a.iter().map(|x| (x.command.needed_nm, x.delivered_nm())));
+    let rests = a
+        .windows(2)
+        .filter(|w| {
+            w[0].command.flags & command_flags::FES_REST == 0
+                && w[1].command.flags & command_flags::FES_REST != 0
+        })
+        .count()
+        + usize::from(
+            a.first()
+                .is_some_and(|x| x.command.flags & command_flags::FES_REST != 0),
+        );
+    let stim = a.iter().filter(|x| x.next.pw_us > 0.0).count() as f64 * TICK_S;
+    let truth = a.iter().any(|x| x.next.tau_fes_true_nm.is_finite());
+    md += "| | |\n| --- | --- |\n";
+    let _ = writeln!(md, "| exercise time | {:.1} s |", a.len() as f64 * TICK_S);
+    let _ = writeln!(
+        md,
+        "| RMSE needed vs delivered ({}) | {} |",
+        if truth {
+            "true FES + SEA"
+        } else {
+            "measured FES + SEA"
+        },
+        err.map_or("-".into(), |r| format!(
+            "{r:.3} N.m ({:.1}% of the peak need {peak:.2} N.m)",
+            100.0 * r / peak
+        ))
+    );
+    let _ = writeln!(md, "| stimulation while assisting | {stim:.1} s |");
+    let _ = writeln!(md, "| FES rests (fatigue management) | {rests} |");
+    md
+}
+
 fn us(h: &Histogram<u64>, q: f64) -> String {
     if h.is_empty() {
         "-".into()
@@ -335,8 +441,13 @@ fn summary(log: &SessionLog, source: &Path, ticks: &[Tick<'_>], h: &HopHistogram
             us(hist, 1.0)
         );
     }
-    md +=
-        "\nFigures: calibration, torque, parameters, stimulation, latency (each .png and .svg).\n";
+    let assist = assisted(log);
+    if !assist.is_empty() {
+        md += &assist_summary(&assist);
+    }
+    md += "\nFigures: calibration, torque, parameters, stimulation, latency";
+    md += if assist.is_empty() { "" } else { ", assist" };
+    md += " (each .png and .svg).\n";
     md
 }
 
@@ -373,6 +484,10 @@ pub fn write_report(
     ];
     if let Some(f) = calibration_figure(log) {
         figs.insert(0, ("calibration", f));
+    }
+    let assist = assisted(log);
+    if !assist.is_empty() {
+        figs.push(("assist", assist_figure(&assist)));
     }
     let mut written = Vec::new();
     for (name, fig) in &figs {
