@@ -115,6 +115,15 @@ impl Controller {
             Plan::Idle => {}
             Plan::Protocol(p) => protocol_step(p, sample, &mut cmd),
             Plan::Assist(plan) => {
+                if self.assist.is_some()
+                    && estimate.is_some_and(|e| e.flags & estimate_flags::UNCALIBRATED != 0)
+                {
+                    // The estimator lost its calibration (it was restarted): FES cannot be dosed
+                    // until it has a new one, so the protocol calibrates again and assist starts
+                    // over. The motor holds meanwhile.
+                    self.assist = None;
+                    self.x_cal = None;
+                }
                 if self.assist.is_none()
                     && let Some(e) = estimate
                     && e.flags & (estimate_flags::UNCALIBRATED | estimate_flags::INVALID) == 0
@@ -269,6 +278,16 @@ mod tests {
         };
         let cmd = c.step(&faulty, Some(&calibrated_estimate(k + 2)));
         assert_eq!((cmd.mode, cmd.pw_us), (Mode::Safe as u32, 0.0));
+        // A restarted estimator is uncalibrated: back to the protocol until it calibrates.
+        let again = Estimate {
+            seq: k + 3,
+            ..uncalibrated
+        };
+        let cmd = c.step(&s(k + 3), Some(&again));
+        assert_eq!(cmd.mode, Mode::Protocol as u32);
+        assert!(c.assist().is_none() && cmd.flags & command_flags::CALIBRATING != 0);
+        let cmd = c.step(&s(k + 4), Some(&calibrated_estimate(k + 4)));
+        assert_eq!(cmd.mode, Mode::Assist as u32);
         assert!(
             Plan::from_config(&Config {
                 controller: fes_shared::config::Controller {

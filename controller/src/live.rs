@@ -169,6 +169,12 @@ fn log_changes(
     cmd: &Command,
 ) {
     let Some(assist) = controller.assist() else {
+        if rests_before.is_some() {
+            warn!(
+                "tick {}: the estimator lost its calibration (restarted?); calibrating again with the protocol, FES off until then",
+                cmd.seq
+            );
+        }
         return;
     };
     let fatigue = assist.fatigue();

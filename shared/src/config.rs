@@ -438,7 +438,8 @@ pub struct Controller {
     /// then assist-as-needed, see `[assist]`) or `idle` (no stimulation).
     pub mode: String,
     /// How long the controller waits for Estimate k after Sample k before it commands without
-    /// it, with FES at 0 (fraction of the wall tick).
+    /// it, with FES at 0 (fraction of the wall tick; below 0.5, the half period acquisition waits
+    /// for a command after a late wake-up).
     pub estimate_wait_fraction: f64,
 }
 
@@ -446,7 +447,7 @@ impl Default for Controller {
     fn default() -> Self {
         Self {
             mode: "protocol".into(),
-            estimate_wait_fraction: 0.6,
+            estimate_wait_fraction: 0.4,
         }
     }
 }
@@ -802,10 +803,12 @@ impl Config {
             ));
         }
         self.validate_assist()?;
-        if !(c.estimate_wait_fraction > 0.0 && c.estimate_wait_fraction < 1.0) {
+        if !(c.estimate_wait_fraction > 0.0 && c.estimate_wait_fraction < 0.5) {
+            // After a late wake-up acquisition waits only half a period for the command: a
+            // longer wait for a missing estimate would miss every tick until it caught up.
             return Err(invalid(
                 "controller.estimate_wait_fraction",
-                "must be between 0 and 1",
+                "must be between 0 and 0.5 (a late tick gives the chain half a period)",
             ));
         }
 

@@ -150,6 +150,22 @@ fn check_times(name: &str, checks: &[(usize, u64, u64)], stalls: &[(u64, u64)], 
     }
 }
 
+/// The first "stimulation off at t_mono_ns=N" acquisition logged after `t` (its monotonic clock,
+/// the same as ours).
+fn stimulation_off_after(lines: &[String], t: u64) -> Option<u64> {
+    lines.iter().find_map(|l| {
+        let stamp: u64 = l
+            .split("stimulation off at t_mono_ns=")
+            .nth(1)?
+            .chars()
+            .take_while(char::is_ascii_digit)
+            .collect::<String>()
+            .parse()
+            .ok()?;
+        (stamp > t).then_some(stamp)
+    })
+}
+
 fn summary(name: &str, times_ms: &[f64]) {
     let mut t = times_ms.to_vec();
     t.sort_by(f64::total_cmp);
@@ -186,18 +202,7 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
         let t_off = loop {
             // Whichever came first: the stop while waiting (watchdog expiry inside a tick) or
             // the interlock's verdict at a tick's end; both log the moment.
-            let found = acq_lines().iter().find_map(|l| {
-                let t: u64 = l
-                    .split("stimulation off at t_mono_ns=")
-                    .nth(1)?
-                    .chars()
-                    .take_while(char::is_ascii_digit)
-                    .collect::<String>()
-                    .parse()
-                    .ok()?;
-                (t > t_kill).then_some(t)
-            });
-            if let Some(t) = found {
+            if let Some(t) = stimulation_off_after(&acq_lines(), t_kill) {
                 break t;
             }
             assert!(
@@ -461,4 +466,196 @@ fn a_session_starts_cleanly_over_the_remains_of_a_crashed_one() {
     );
     let left = ns.leftover_files();
     assert!(left.is_empty(), "left behind: {left:?}");
+}
+
+/// The fault config in assist mode: one 2.5 s stimulation calibrates (in about 4 s), then
+/// flexion-extension every 4 s with FES in the flexion half.
+fn assist_config() -> String {
+    format!(
+        "{CONFIG}
+[controller]
+mode = \"assist\"
+
+[assist]
+period_s = 4.0
+
+[estimator.pf]
+walk_only_while_stimulating = true
+"
+    )
+}
+
+/// Waits until assist is stimulating (FES on in a flexion half) with the arm above `elbow_rad`.
+fn until_assisting_with_fes(obs: &mut Observer, elbow_rad: f64) {
+    obs.until(Duration::from_secs(30), "assist with FES", |o| {
+        o.seen_commands
+            .last()
+            .is_some_and(|c| c.mode == Mode::Assist as u32 && c.pw_us >= 100.0)
+            && o.seen
+                .last()
+                .is_some_and(|s| s.pw_us >= 100.0 && s.elbow_rad > elbow_rad)
+    });
+}
+
+#[test]
+fn in_assist_a_dead_estimator_leaves_the_motor_in_charge_and_a_dead_controller_holds_the_arm() {
+    let _machine = exclusive();
+    let ns = Namespace::new("assist_faults");
+    let config = write_config(&ns, "assist_faults.toml", &assist_config());
+    let probe = StallProbe::start(Duration::from_millis(1));
+    let (mut obs, mut procs) = start_pipeline(&ns, &config);
+
+    // The estimator dies while FES helps a flexion.
+    until_assisting_with_fes(&mut obs, 0.0);
+    let estimator = procs.iter_mut().find(|p| p.process == Process::Estimator);
+    let t_kill = estimator.unwrap().kill9();
+    obs.until(Duration::from_secs(5), "a second without estimates", |o| {
+        o.seen.iter().filter(|s| s.t_sample_ns > t_kill).count() >= 100
+    });
+    let late: Vec<&Command> = obs
+        .seen_commands
+        .iter()
+        .filter(|c| c.t_publish_ns > t_kill && c.flags & command_flags::ESTIMATE_LATE != 0)
+        .collect();
+    assert!(
+        late.len() >= 90
+            && late
+                .iter()
+                .all(|c| c.pw_us == 0.0 && c.mode == Mode::Assist as u32),
+        "assist without estimates must command FES 0 and go on"
+    );
+    let first = late
+        .iter()
+        .find(|c| {
+            obs.seen
+                .iter()
+                .any(|s| s.seq == c.seq + 1 && s.pw_us == 0.0)
+        })
+        .expect("a command without estimate applied");
+    let est_check = (0, t_kill, first.t_publish_ns);
+    // The motor took the whole need (after its rate limit), torque-controlled, not tripped.
+    for c in &late[late.len() - 30..] {
+        assert!(
+            (c.motor_nm - c.needed_nm).abs() < 0.2,
+            "motor {} N.m for a need of {} N.m",
+            c.motor_nm,
+            c.needed_nm
+        );
+    }
+    let after: Vec<&Sample> = obs.seen.iter().filter(|s| s.seq > first.seq).collect();
+    assert!(after.iter().all(|s| s.pw_us == 0.0));
+    let driven = after
+        .iter()
+        .filter(|s| s.flags & sample_flags::MOTOR_TORQUE != 0)
+        .count();
+    // Judged at the end, against the machine's stalls: a watchdog trip in between holds the
+    // motor for a while (safe) and is a failure only if nothing explains it.
+    let motor_trips: Vec<(u64, u64)> = after
+        .iter()
+        .filter(|s| s.flags & sample_flags::INTERLOCK_TRIPPED != 0)
+        .map(|s| (s.seq, s.t_sample_ns))
+        .collect();
+    let motor_samples = after.len();
+
+    // A new estimator is uncalibrated: the controller calibrates again, then assists again.
+    procs.retain(|p| p.process != Process::Estimator);
+    procs.push(obs.start(Process::Estimator, &ns, &config));
+    let restarted = obs.seen_commands.len();
+    obs.until(
+        Duration::from_secs(30),
+        "calibration, then assist again",
+        |o| {
+            let again = &o.seen_commands[restarted..];
+            again
+                .iter()
+                .any(|c| c.flags & command_flags::CALIBRATING != 0)
+                && again.last().is_some_and(|c| c.mode == Mode::Assist as u32)
+        },
+    );
+
+    // The controller dies while FES helps a flexion: stimulation stops at the watchdog and the
+    // motor holds its angle, so the arm stays where it was instead of falling. High in the
+    // flexion, so that a fall would show.
+    until_assisting_with_fes(&mut obs, 0.8);
+    let elbow_before = obs.seen.last().unwrap().elbow_rad;
+    let controller = procs.iter_mut().find(|p| p.process == Process::Controller);
+    let t_kill = controller.unwrap().kill9();
+    let acquisition = procs
+        .iter()
+        .position(|p| p.process == Process::Acquisition)
+        .unwrap();
+    let start = Instant::now();
+    let t_off = loop {
+        if let Some(t) = stimulation_off_after(&procs[acquisition].lines(), t_kill) {
+            break t;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "stimulation never stopped"
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    obs.until(Duration::from_secs(3), "a second after the stop", |o| {
+        o.seen.iter().filter(|s| s.t_sample_ns > t_off).count() >= 100
+    });
+    let held: Vec<&Sample> = obs.seen.iter().filter(|s| s.t_sample_ns > t_off).collect();
+    assert!(
+        held.iter()
+            .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::MOTOR_TORQUE == 0)
+    );
+    let moved = held
+        .iter()
+        .map(|s| (s.elbow_rad - elbow_before).abs())
+        .fold(0.0, f64::max);
+    // The arm was moving (up to 0.8 rad/s) and its FES (about 1.5 N.m) fades on the 20 N.m/rad
+    // spring: it settles within about 0.2 rad (twice 0.4-0.45 in twenty runs). Torque 0 instead
+    // of a hold would let it fall from above 0.8 rad toward hanging at 0.
+    assert!(
+        moved < 0.55,
+        "the arm moved {moved:.2} rad after the controller died: from {elbow_before:.3}, then {:?}",
+        held.iter()
+            .step_by(5)
+            .map(|s| (
+                s.seq,
+                (s.elbow_rad * 1000.0).round() / 1000.0,
+                (s.sea_deflection_rad * 1000.0).round() / 1000.0,
+                s.flags
+            ))
+            .collect::<Vec<_>>()
+    );
+    eprintln!(
+        "assist: estimator killed, FES 0 commanded {:.1} ms later; controller killed, stimulation off {:.1} ms later, the held arm moved {moved:.3} rad",
+        (est_check.2 - est_check.1) as f64 / 1e6,
+        (t_off - t_kill) as f64 / 1e6
+    );
+    drop(procs);
+    let stalls = probe.finish();
+    // A trip at tick k follows at least three ticks without a command: a stall in the 100 ms
+    // before it explains it.
+    let unexplained: Vec<u64> = motor_trips
+        .iter()
+        .filter(|&&(_, t)| !stalled(&stalls, t.saturating_sub(100_000_000), t))
+        .map(|&(seq, _)| seq)
+        .collect();
+    eprintln!(
+        "assist without estimator: motor torque-driven in {driven} of {motor_samples} samples; {} tripped, {} of them unexplained by a machine stall",
+        motor_trips.len(),
+        unexplained.len()
+    );
+    assert!(
+        driven > motor_samples * 9 / 10 || unexplained.is_empty(),
+        "the motor drove its torque in only {driven} of {motor_samples} samples; trips without a stall at {unexplained:?}"
+    );
+    check_times(
+        "assist, estimator killed",
+        &[est_check],
+        &stalls,
+        WATCHDOG_NS + SLACK_NS,
+    );
+    check_times(
+        "assist, controller killed",
+        &[(0, t_kill, t_off)],
+        &stalls,
+        WATCHDOG_NS + SLACK_NS,
+    );
 }
