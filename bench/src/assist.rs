@@ -74,19 +74,8 @@ impl Estimator {
             && let Ok(fit) = fit_logistic(&cycle.points)
         {
             let seq = s.seq + FIT_DELAY_TICKS;
-            self.due = Some((
-                seq,
-                Calibration {
-                    seq,
-                    x: fit.x,
-                    rmse_nm: fit.rmse_nm,
-                    spearman_r: fit.spearman_r,
-                    n_points: fit.n_points as u64,
-                    first_seq: cycle.first_seq,
-                    last_seq: cycle.last_seq,
-                    ..Calibration::default()
-                },
-            ));
+            let t_ns = seq * TICK_NS;
+            self.due = Some((seq, cycle.calibration(&fit, seq, t_ns)));
         }
         (e, published)
     }

@@ -8,7 +8,9 @@
 //! them are left out: after a trip the pulse width ramps back faster than the muscle follows, and
 //! those points would drag the fit down.
 
-use crate::fit::Point;
+use fes_shared::messages::Calibration;
+
+use crate::fit::{Fit, Point};
 
 /// The points of one calibration cycle.
 #[derive(Debug, Clone, PartialEq)]
@@ -16,6 +18,24 @@ pub struct CycleData {
     pub points: Vec<Point>,
     pub first_seq: u64,
     pub last_seq: u64,
+}
+
+impl CycleData {
+    /// The `Calibration` message of `fit` on this cycle, effective from sample `seq` (stamped
+    /// `t_sample_ns`).
+    pub fn calibration(&self, fit: &Fit, seq: u64, t_sample_ns: u64) -> Calibration {
+        Calibration {
+            seq,
+            t_sample_ns,
+            t_publish_ns: 0,
+            x: fit.x,
+            rmse_nm: fit.rmse_nm,
+            spearman_r: fit.spearman_r,
+            n_points: fit.n_points as u64,
+            first_seq: self.first_seq,
+            last_seq: self.last_seq,
+        }
+    }
 }
 
 /// True if the interlock, not the controller, decided a sample's stimulation (`Sample::flags`).

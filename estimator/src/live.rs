@@ -66,17 +66,7 @@ fn apply_fit(
             return Ok(None);
         }
     };
-    calibrations.publish(Calibration {
-        seq: sample.seq,
-        t_sample_ns: sample.t_sample_ns,
-        t_publish_ns: 0,
-        x: fit.x,
-        rmse_nm: fit.rmse_nm,
-        spearman_r: fit.spearman_r,
-        n_points: fit.n_points as u64,
-        first_seq: cycle.first_seq,
-        last_seq: cycle.last_seq,
-    })?;
+    calibrations.publish(cycle.calibration(&fit, sample.seq, sample.t_sample_ns))?;
     let [a, b, c, d] = fit.x;
     info!(
         "calibrated on ticks {}..={} ({} points), effective from tick {}: a={a:.3} N.m b={b:.5} 1/us c={c:.3} N.m d={d:.1} us, RMSE {:.3} N.m, Spearman R {:.3}",

@@ -375,3 +375,19 @@ pub fn write_config(ns: &Namespace, name: &str, toml: &str) -> PathBuf {
     std::fs::write(&path, toml).unwrap();
     path
 }
+
+/// Runs `fes-recorder report` on a recording into `out`; panics with its stderr if it fails.
+pub fn report(recording: &Path, out: &Path) {
+    let run = Command::new(bin_dir().join("fes-recorder"))
+        .arg("report")
+        .arg(recording)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("run fes-recorder report");
+    assert!(
+        run.status.success(),
+        "fes-recorder report failed: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+}

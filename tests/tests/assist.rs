@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use fes_shared::config::Config;
 use fes_shared::messages::{Mode, command_flags, sample_flags};
-use fes_tests::{Launch, Namespace, bin_dir, exclusive, read_recording, write_config};
+use fes_tests::{Launch, Namespace, exclusive, read_recording, write_config};
 
 #[test]
 fn an_assist_session_calibrates_then_moves_the_arm_with_fes_and_motor() {
@@ -106,18 +106,7 @@ fn an_assist_session_calibrates_then_moves_the_arm_with_fes_and_motor() {
 
     // The report adds the assist figure and section.
     let report_dir = ns.dir.join("report");
-    let out = std::process::Command::new(bin_dir().join("fes-recorder"))
-        .arg("report")
-        .arg(run.recording())
-        .arg("--out")
-        .arg(&report_dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    fes_tests::report(&run.recording(), &report_dir);
     let png = std::fs::read(report_dir.join("assist.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG") && png.len() > 10_000);
     let summary = std::fs::read_to_string(report_dir.join("summary.md")).unwrap();

@@ -79,16 +79,7 @@ fn a_lockstep_replay_reproduces_the_recorded_estimates_bit_for_bit() {
 
     // The report draws every figure and summarises the session.
     let report_dir = ns.dir.join("report");
-    let out = Command::new(bin_dir().join("fes-recorder"))
-        .args(["report", original.to_str().unwrap(), "--out"])
-        .arg(&report_dir)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    fes_tests::report(&original, &report_dir);
     for fig in [
         "calibration",
         "torque",
