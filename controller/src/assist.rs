@@ -589,6 +589,61 @@ mod tests {
     }
 
     #[test]
+    fn back_from_a_rest_eq2_uses_the_calibration_not_the_tired_parameters() {
+        let cfg = AssistConfig {
+            rest_s: 6.0,
+            resume_s: 30.0,
+            ..AssistConfig::default()
+        };
+        let mut a = assist(&cfg);
+        let tired = [X[0] * 0.5, X[1], X[2], X[3]];
+        let mut k = 0;
+        while a.fatigue().rests() == 0 {
+            let s = on_reference(&cfg, k, 200.0);
+            a.step(&s, Some(&estimate(tired, &s)));
+            k += 1;
+        }
+        while !matches!(a.fatigue().state(), FatigueState::Resuming { .. }) {
+            let s = on_reference(&cfg, k, 0.0);
+            a.step(&s, Some(&estimate(tired, &s)));
+            k += 1;
+        }
+        // Still told the tired parameters: 1.5 s into the next flexion half (the rate limit has
+        // long caught up) the pulse width is the one the calibrated model needs for the target,
+        // well below what the tired one would ask.
+        let period = (cfg.period_s / TICK_S) as u64;
+        let mut pw = 0.0;
+        while k % period != 0 {
+            let s = on_reference(&cfg, k, pw);
+            pw = a.step(&s, Some(&estimate(tired, &s))).pw_us;
+            k += 1;
+        }
+        let mut out = AssistOutput::default();
+        for _ in 0..150 {
+            let s = on_reference(&cfg, k, pw);
+            out = a.step(&s, Some(&estimate(tired, &s)));
+            pw = out.pw_us;
+            k += 1;
+        }
+        assert!(matches!(a.fatigue().state(), FatigueState::Resuming { .. }));
+        let offset = |x: &Params| model::torque(x, 0.0);
+        let from_cal =
+            model::inverse_clamped(&X, offset(&X) + out.fes_target_nm, cfg.inverse_margin).unwrap();
+        let from_tired = model::inverse_clamped(
+            &tired,
+            offset(&tired) + out.fes_target_nm,
+            cfg.inverse_margin,
+        )
+        .unwrap();
+        assert!(out.fes_target_nm > 0.05, "{out:?}");
+        assert!(
+            (out.pw_us - from_cal).abs() < 5.0,
+            "{out:?}: calibrated model {from_cal}"
+        );
+        assert!(from_tired > from_cal + 20.0, "{from_tired} vs {from_cal}");
+    }
+
+    #[test]
     fn a_fixed_share_ignores_fatigue() {
         let cfg = AssistConfig {
             fatigue_managed: false,
