@@ -76,12 +76,13 @@ pub fn run(
                 latency.record(Hop::TickJitter, wake - scheduled);
 
                 let reading = device.read().context("device read")?;
-                if !interlock.sensor_plausible(&reading) && applied.pw_us > 0.0 {
-                    // Do not wait for the controller: stop now; the interlock flags it below.
+                if !interlock.sensor_plausible(&reading) && applied != Drive::default() {
+                    // Do not wait for the controller: stimulation off and the motor holding now;
+                    // the interlock flags it below.
+                    applied = Drive::default();
                     device
-                        .apply(Drive::default())
+                        .apply(applied)
                         .context("device: stop on sensor fault")?;
-                    applied.pw_us = 0.0;
                 }
                 let t = eq6.step(&reading);
                 let mut flags = simulated | state_flags;

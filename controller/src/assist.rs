@@ -247,6 +247,16 @@ impl Assist {
         }
     }
 
+    /// Stimulation and the motor's torque were stopped by something else (an interlock trip,
+    /// safe mode): the rate limits start again from what is applied now, so that neither jumps
+    /// back to where the exercise had left it.
+    pub fn interrupt(&mut self, sample: &Sample) {
+        self.pw_us = 0.0;
+        if sample.tau_a_nm.is_finite() {
+            self.motor_nm = sample.tau_a_nm;
+        }
+    }
+
     pub fn fatigue(&self) -> &FatigueManager {
         &self.fatigue
     }

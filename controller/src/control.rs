@@ -146,11 +146,15 @@ impl Controller {
                         cmd.flags |= command_flags::CALIBRATING;
                         cmd.flags &= !command_flags::PROTOCOL_DONE;
                     }
-                    Some(_) if !sensors_usable(sample) => {
+                    Some(a) if !sensors_usable(sample) => {
                         // Nothing to control with: no stimulation, the motor holds.
                         cmd.mode = Mode::Safe as u32;
+                        a.interrupt(sample);
                     }
                     Some(a) => {
+                        if sample.flags & sample_flags::INTERLOCK_TRIPPED != 0 {
+                            a.interrupt(sample);
+                        }
                         let out = a.step(sample, estimate);
                         cmd.mode = Mode::Assist as u32;
                         cmd.pw_us = out.pw_us;
@@ -276,8 +280,33 @@ mod tests {
             elbow_rad: f64::NAN,
             ..s(k + 2)
         };
-        let cmd = c.step(&faulty, Some(&calibrated_estimate(k + 2)));
+        // Stimulate for a while first, so that there is a ramp to lose.
+        let mut seq = k + 2;
+        let mut pw = 0.0;
+        for _ in 0..100 {
+            let cmd = c.step(
+                &Sample {
+                    pw_us: pw,
+                    ..s(seq)
+                },
+                Some(&calibrated_estimate(seq)),
+            );
+            pw = cmd.pw_us;
+            seq += 1;
+        }
+        assert!(pw > 100.0, "{pw}");
+        let faulty = Sample { seq, ..faulty };
+        let cmd = c.step(&faulty, Some(&calibrated_estimate(seq)));
         assert_eq!((cmd.mode, cmd.pw_us), (Mode::Safe as u32, 0.0));
+        // Back from safe mode (or a trip) the pulse width ramps again from 0, not from before.
+        let cmd = c.step(&s(seq + 1), Some(&calibrated_estimate(seq + 1)));
+        assert_eq!(cmd.mode, Mode::Assist as u32);
+        assert!(
+            cmd.pw_us <= plan.assist.pw_rate_us_per_s * 0.01 + 1e-9,
+            "{}",
+            cmd.pw_us
+        );
+        let k = seq - 1;
         // A restarted estimator is uncalibrated: back to the protocol until it calibrates.
         let again = Estimate {
             seq: k + 3,
