@@ -9,7 +9,7 @@ use fes_recorder::reading::SessionLog;
 use fes_shared::messages::estimate_flags;
 use fes_tests::{Launch, Namespace, bin_dir, exclusive, write_config};
 
-/// Ten times real time: the protocol's calibration cycle and a stretch of filtering in ~12 s.
+/// Ten times real time: the protocol's calibration cycle and a stretch of filtering in ~14 s.
 const CONFIG: &str = "[device]\ntime_scale = 10.0\n";
 
 fn compare(a: &std::path::Path, b: &std::path::Path) -> (bool, String) {
@@ -29,7 +29,9 @@ fn a_lockstep_replay_reproduces_the_recorded_estimates_bit_for_bit() {
     let _machine = exclusive();
     let ns = Namespace::new("replay");
     let config = write_config(&ns, "fast.toml", CONFIG);
-    let live = Launch::start(&ns, &config, 12.0).wait(Duration::from_secs(90));
+    // 14 s: if the machine's stalls disturb the first calibration cycle so much that its fit is
+    // refused, the second one (done 12.2 s in) still leaves filtered estimates to compare.
+    let live = Launch::start(&ns, &config, 14.0).wait(Duration::from_secs(90));
     assert!(
         live.status.success(),
         "live session failed:\n{}",
@@ -37,9 +39,16 @@ fn a_lockstep_replay_reproduces_the_recorded_estimates_bit_for_bit() {
     );
     let original = live.recording();
     let rec = SessionLog::read(&original).unwrap();
-    let cal = rec.calibrations.last().expect("the session calibrated");
+    let cal = rec
+        .calibrations
+        .last()
+        .unwrap_or_else(|| panic!("the session did not calibrate:\n{}", live.stderr));
     let filtered = rec.estimates.iter().filter(|e| e.seq >= cal.seq).count();
-    assert!(filtered > 500, "only {filtered} filtered estimates");
+    assert!(
+        filtered > 500,
+        "only {filtered} filtered estimates:\n{}",
+        live.stderr
+    );
     // The fit takes effect at a fixed sample, not whenever its thread finished.
     assert!(
         rec.estimates
