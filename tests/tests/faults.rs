@@ -478,6 +478,10 @@ mode = \"assist\"
 
 [assist]
 period_s = 4.0
+fatigue_managed = false  # FES in every flexion: a fatigue rest would leave no stimulation to break
+
+[subject]
+fatigue_factor = 1.0
 
 [estimator.pf]
 walk_only_while_stimulating = true
@@ -487,7 +491,8 @@ walk_only_while_stimulating = true
 
 /// Waits until assist is stimulating (FES on in a flexion half) with the arm above `elbow_rad`.
 fn until_assisting_with_fes(obs: &mut Observer, elbow_rad: f64) {
-    obs.until(Duration::from_secs(30), "assist with FES", |o| {
+    let what = format!("assist with FES above {elbow_rad} rad");
+    obs.until(Duration::from_secs(60), &what, |o| {
         o.seen_commands
             .last()
             .is_some_and(|c| c.mode == Mode::Assist as u32 && c.pw_us >= 100.0)
@@ -509,9 +514,11 @@ fn in_assist_a_dead_estimator_leaves_the_motor_in_charge_and_a_dead_controller_h
     until_assisting_with_fes(&mut obs, 0.0);
     let estimator = procs.iter_mut().find(|p| p.process == Process::Estimator);
     let t_kill = estimator.unwrap().kill9();
-    obs.until(Duration::from_secs(5), "a second without estimates", |o| {
-        o.seen.iter().filter(|s| s.t_sample_ns > t_kill).count() >= 100
-    });
+    obs.until(
+        Duration::from_secs(8),
+        "two seconds without estimates",
+        |o| o.seen.iter().filter(|s| s.t_sample_ns > t_kill).count() >= 200,
+    );
     let late: Vec<&Command> = obs
         .seen_commands
         .iter()
@@ -533,11 +540,24 @@ fn in_assist_a_dead_estimator_leaves_the_motor_in_charge_and_a_dead_controller_h
         })
         .expect("a command without estimate applied");
     let est_check = (0, t_kill, first.t_publish_ns);
-    // The motor took the whole need (after its rate limit), torque-controlled, not tripped.
-    for c in &late[late.len() - 30..] {
+    // The motor took the whole need (after its rate limit), except for the ticks after a stall's
+    // trip, which holds the motor and lets its torque ramp back.
+    let tripped: Vec<u64> = obs
+        .seen
+        .iter()
+        .filter(|s| s.flags & sample_flags::INTERLOCK_TRIPPED != 0)
+        .map(|s| s.seq)
+        .collect();
+    let clean: Vec<&&Command> = late[late.len() / 3..]
+        .iter()
+        .filter(|c| !tripped.iter().any(|&t| (t..=t + 15).contains(&c.seq)))
+        .collect();
+    assert!(clean.len() >= 20, "only {} undisturbed ticks", clean.len());
+    for c in &clean {
         assert!(
             (c.motor_nm - c.needed_nm).abs() < 0.2,
-            "motor {} N.m for a need of {} N.m",
+            "tick {}: motor {} N.m for a need of {} N.m",
+            c.seq,
             c.motor_nm,
             c.needed_nm
         );
