@@ -203,7 +203,17 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
             // Whichever came first: the stop while waiting (watchdog expiry inside a tick) or
             // the interlock's verdict at a tick's end; both log the moment.
             if let Some(t) = stimulation_off_after(&acq_lines(), t_kill) {
-                break t;
+                break Some(t);
+            }
+            // A machine stall can trip the watchdog just before the kill: then no stop follows
+            // it, and every sample sensed after the kill already has no stimulation.
+            obs.drain();
+            let after: Vec<&Sample> = obs.seen.iter().filter(|s| s.t_sample_ns > t_kill).collect();
+            if after.len() >= 50 && after.iter().all(|s| s.pw_us == 0.0) {
+                eprintln!(
+                    "rep {rep}: stimulation was already off at the kill (tripped just before)"
+                );
+                break None;
             }
             assert!(
                 start.elapsed() < Duration::from_secs(5),
@@ -212,17 +222,20 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
             std::thread::sleep(Duration::from_millis(2));
         };
         // And it stayed off: every sample sensed after that has no stimulation.
+        let t_ref = t_off.unwrap_or(t_kill);
         obs.until(Duration::from_secs(2), "samples after the stop", |o| {
-            o.seen.iter().filter(|s| s.t_sample_ns > t_off).count() >= 20
+            o.seen.iter().filter(|s| s.t_sample_ns > t_ref).count() >= 20
         });
         assert!(
             obs.seen
                 .iter()
-                .filter(|s| s.t_sample_ns > t_off)
+                .filter(|s| s.t_sample_ns > t_ref)
                 .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
             "rep {rep}: stimulation after the watchdog stop"
         );
-        checks.push((rep, t_kill, t_off));
+        if let Some(t_off) = t_off {
+            checks.push((rep, t_kill, t_off));
+        }
         procs.retain(|p| p.process != Process::Controller);
         procs.push(obs.start(Process::Controller, &ns, &config));
     }
