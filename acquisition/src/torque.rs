@@ -6,14 +6,10 @@
 //! omega`, with velocity and acceleration filtered from the encoder ([`AngleRates`]). At rest
 //! the extra terms are the filter's noise, a few thousandths of a N.m.
 
-use fes_shared::arm::{AngleRates, ArmModel};
+use fes_shared::arm::{AngleRates, ArmModel, RATE_CUTOFF_HZ};
 use fes_shared::config::Subject;
 
 use crate::device::Reading;
-
-/// Cut-off of the velocity and acceleration filter (Hz): the elbow exercises move at a fraction
-/// of a hertz, the encoder's quantisation noise is white up to 50 Hz.
-pub const RATE_CUTOFF_HZ: f64 = 5.0;
 
 /// The torques derived from one reading (N.m).
 #[derive(Debug, Clone, Copy, PartialEq)]

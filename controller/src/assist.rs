@@ -12,13 +12,10 @@
 //! Time is the tick index from the start of the exercise, never the wall clock, so an assist
 //! session is the same at any time scale and on a replay.
 
-use fes_shared::arm::{AngleRates, ArmModel};
+use fes_shared::arm::{AngleRates, ArmModel, RATE_CUTOFF_HZ};
 use fes_shared::config::{Assist as AssistConfig, Exercise, Safety, TICK_S};
 use fes_shared::messages::{Estimate, Sample, command_flags, estimate_flags};
 use fes_shared::model::{self, Params};
-
-/// Velocity filter of the feedback term; the same cut-off as acquisition's eq. 6.
-const RATE_CUTOFF_HZ: f64 = 5.0;
 
 /// The exercise's reference at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -309,12 +306,9 @@ impl Assist {
                     .observe(capacity_nm(&e.x_avg, self.cfg.index_pw_us) / cal, t);
             }
         }
-        let share = if r.fes_phase {
-            self.fatigue.share(t)
-        } else {
-            self.fatigue.share(t);
-            0.0
-        };
+        // Advanced every tick (rests end on time), used only in the FES part of the exercise.
+        let share = self.fatigue.share(t);
+        let share = if r.fes_phase { share } else { 0.0 };
         if matches!(self.fatigue.state(), FatigueState::Resting { .. }) {
             flags |= command_flags::FES_REST;
         }

@@ -69,6 +69,11 @@ pub struct AngleRates {
 
 const RATE_SUBSTEPS: usize = 10;
 
+/// Cut-off of the motion filter (Hz), for eq. 6 in acquisition and the controller's feedback
+/// alike: the elbow exercises move at a fraction of a hertz, the encoder's quantisation noise is
+/// white up to 50 Hz.
+pub const RATE_CUTOFF_HZ: f64 = 5.0;
+
 impl AngleRates {
     pub fn new(cutoff_hz: f64) -> Self {
         Self {
