@@ -6,5 +6,6 @@
 
 pub mod device;
 pub mod interlock;
+pub mod tick;
 pub mod torque;
 pub mod virtual_subject;

@@ -18,7 +18,7 @@ use fes_shared::ipc::Ipc;
 use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Command, Process, Sample, sample_flags};
 
-use crate::tick_loop::wait_for_command;
+use crate::tick_loop::wait_for;
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, StatusReporter};
@@ -59,7 +59,7 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
 
     let ipc = Ipc::open("acquisition", &cfg.session.namespace)?
         .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
-    let samples = ipc.publisher::<Sample>()?;
+    let samples = ipc.sole_publisher::<Sample>()?;
     let commands = ipc.subscriber::<Command>()?;
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
     let mut latency = Latency::new();
@@ -82,7 +82,12 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
     let mut last_latency_ns = 0;
     // Paced by position in the file, not by seq: a recording whose acquisition was restarted
     // starts its seq again from 0.
-    for (i, recorded) in log.samples.iter().enumerate() {
+    // A recorded FINAL sample answers no tick (the recording's proof that stimulation went off).
+    let replayed = log
+        .samples
+        .iter()
+        .filter(|s| s.flags & sample_flags::FINAL == 0);
+    for (i, recorded) in replayed.enumerate() {
         if shutdown.requested() {
             break;
         }
@@ -105,8 +110,9 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         } else {
             (scheduled + period).max(wake + period / 2)
         };
-        match wait_for_command(&commands, k, until)? {
-            Some((_, arrived)) => {
+        match wait_for(&commands, until, Some(shutdown), |r| Ok(r.command.seq == k))? {
+            Some(r) => {
+                let arrived = r.arrived_ns;
                 last_latency_ns = arrived - wake;
                 latency.record(Hop::EndToEnd, last_latency_ns);
                 if !lockstep && arrived > scheduled + period {

@@ -1,5 +1,7 @@
 //! The absolute-time tick loop: wake at `t0 + k * period`, read, publish Sample k, wait for
-//! Command k until the next tick, pass it through the interlock, apply.
+//! Command k until the next tick, settle it through the interlock ([`TickCore`]), apply.
+//!
+//! The loop owns only the waiting, the device and the ports; every decision is the core's.
 
 use std::time::Duration;
 
@@ -7,19 +9,30 @@ use anyhow::Context;
 use tracing::{info, warn};
 
 use fes_acquisition::device::{Device, Drive};
-use fes_acquisition::interlock::{Interlock, Limits, Reason};
-use fes_acquisition::torque::MeasuredTorque;
+use fes_acquisition::interlock::PublisherId;
+use fes_acquisition::tick::{Received, TickCore};
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::config::Config;
-use fes_shared::ipc::{Ipc, Sub};
+use fes_shared::ipc::{Ipc, Pub, Sub};
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Command, Process, Sample, sample_flags};
+use fes_shared::messages::{Command, Process, Sample};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, StatusReporter};
 
 /// Time between the process being ready and tick 0, so the first tick is not late (ns).
 const START_DELAY_NS: u64 = 20_000_000;
+
+/// The loop's ports and bookkeeping, apart from the core's decisions.
+struct Ports<'a> {
+    ipc: &'a Ipc,
+    shutdown: &'a Shutdown,
+    samples: Pub<Sample>,
+    commands: Sub<Command>,
+    status: StatusReporter,
+    latency: Latency,
+    counters: Counters,
+}
 
 pub fn run(
     cfg: &Config,
@@ -29,188 +42,226 @@ pub fn run(
 ) -> anyhow::Result<()> {
     let ipc = Ipc::open("acquisition", &cfg.session.namespace)?
         .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
-    let samples = ipc.publisher::<Sample>()?;
+    // Refused when another acquisition publishes samples in this namespace.
+    let samples = ipc.sole_publisher::<Sample>()?;
     let commands = ipc.subscriber::<Command>()?;
-    let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
-
-    let mut eq6 = MeasuredTorque::new(&cfg.subject);
-    let mut interlock = Interlock::new(Limits::from_config(&cfg.safety));
-    let mut latency = Latency::new();
-    let mut counters = Counters::default();
-    let period = cfg.device.wall_tick_ns();
-    let simulated = if device.simulated() {
-        sample_flags::SIMULATED
-    } else {
-        0
+    let status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
+    let mut ports = Ports {
+        ipc: &ipc,
+        shutdown,
+        samples,
+        commands,
+        status,
+        latency: Latency::new(),
+        counters: Counters::default(),
     };
+    let mut core = TickCore::new(cfg, device.simulated());
 
     // Nothing is applied before the first valid commands arm the interlock.
     device
         .apply(Drive::default())
         .context("device: initial safe state")?;
-    status.ready(&counters, &latency)?;
+    ports.status.ready(&ports.counters, &ports.latency)?;
     info!(
         "ticking every {:.3} ms wall (time scale {}), namespace '{}'",
-        period as f64 / 1e6,
+        cfg.device.wall_tick_ns() as f64 / 1e6,
         cfg.device.time_scale,
         cfg.session.namespace
     );
 
-    let mut applied = Drive::default();
-    let mut state_flags = 0u32;
-    let mut reason = Reason::NotArmed;
-    let mut last_latency_ns = 0u64;
-    let t0 = monotonic_ns() + START_DELAY_NS;
-
     // The loop runs under catch_unwind so that even a panic in it (a bug) reaches the line that
     // turns stimulation off before the process goes down.
-    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(
-        || -> anyhow::Result<()> {
-            for k in 0u64.. {
-                let scheduled = t0 + k * period;
-                sleep_until(scheduled);
-                let wake = monotonic_ns();
-                if shutdown.requested() {
-                    break;
-                }
-                latency.record(Hop::TickJitter, wake - scheduled);
-
-                let reading = device.read().context("device read")?;
-                if !interlock.sensor_plausible(&reading) && applied != Drive::default() {
-                    // Do not wait for the controller: stimulation off and the motor holding now;
-                    // the interlock flags it below.
-                    applied = Drive::default();
-                    device
-                        .apply(applied)
-                        .context("device: stop on sensor fault")?;
-                }
-                let t = eq6.step(&reading);
-                let mut flags = simulated | state_flags;
-                if applied.pw_us > 0.0 {
-                    flags |= sample_flags::STIMULATING;
-                }
-                let sample = Sample {
-                    seq: k,
-                    t_sample_ns: wake,
-                    t_publish_ns: 0,
-                    pw_us: applied.pw_us,
-                    elbow_rad: reading.elbow_rad,
-                    sea_deflection_rad: reading.sea_deflection_rad,
-                    tau_g_nm: t.tau_g_nm,
-                    tau_a_nm: t.tau_a_nm,
-                    z_nm: t.z_nm,
-                    motor_nm: applied.motor.torque_nm(),
-                    tau_fes_true_nm: reading.tau_fes_true_nm,
-                    command_latency_ns: last_latency_ns,
-                    flags,
-                    trip_reason: reason as u32,
-                };
-                let t_pub = samples.publish(sample)?;
-                latency.record(Hop::Compute, t_pub - wake);
-
-                // Command k is due before tick k+1. If the OS woke us late, the chain still gets half
-                // a period to answer, so a stall costs the ticks it covers and no more.
-                let deadline = scheduled + period;
-                let late_wakeup = wake - scheduled > period / 2;
-                if late_wakeup {
-                    counters.late_wakeups += 1;
-                }
-                let until = deadline.max(wake + period / 2);
-                let mut command = None;
-                // Rule 3 at once: if the watchdog expires while we wait, stimulation stops at
-                // that moment; the verdict below then trips the interlock.
-                if applied.pw_us > 0.0
-                    && let Some(expiry) = interlock.watchdog_expiry_ns()
-                    && expiry < until
-                {
-                    command = wait_for_command(&commands, k, expiry)?;
-                    if command.is_none() {
-                        applied.pw_us = 0.0;
-                        device.apply(applied).context("device: stop on watchdog")?;
-                        warn!(
-                            "stimulation off at t_mono_ns={}: no valid command for {} ms (tick {k})",
-                            monotonic_ns(),
-                            cfg.safety.watchdog_ms
-                        );
-                    }
-                }
-                if command.is_none() {
-                    command = wait_for_command(&commands, k, until)?;
-                }
-                let now = monotonic_ns();
-                state_flags = 0;
-                last_latency_ns = 0;
-                if let Some((c, arrived)) = &command {
-                    last_latency_ns = arrived.saturating_sub(c.t_sample_ns);
-                    latency.record(Hop::EndToEnd, last_latency_ns);
-                }
-                if command
-                    .as_ref()
-                    .is_none_or(|(_, arrived)| *arrived > deadline)
-                {
-                    counters.deadline_misses += 1;
-                    state_flags |= sample_flags::DEADLINE_MISSED;
-                }
-
-                let verdict = interlock.step(now, command.as_ref().map(|(c, _)| c), &reading);
-                device.apply(verdict.drive).context("device write")?;
-                if verdict.newly_tripped {
-                    // The stamp (monotonic, after the device write) lets tests time the stop.
-                    warn!(
-                        "interlock tripped at tick {k}: {}; stimulation off at t_mono_ns={}",
-                        verdict.reason.describe(),
-                        monotonic_ns()
-                    );
-                } else if reason != Reason::None && verdict.reason == Reason::None {
-                    info!("interlock armed at tick {k}: valid commands");
-                }
-                applied = verdict.drive;
-                reason = verdict.reason;
-                state_flags |= verdict.flags;
-
-                counters.seq = k;
-                counters.t_sample_ns = wake;
-                counters.ticks = k + 1;
-                counters.interlock_trips = interlock.trips();
-                status.tick(now, &counters, &latency)?;
-            }
-            Ok(())
-        },
-    ));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        tick_until_stopped(cfg, &mut core, device.as_mut(), &mut ports, shutdown)
+    }));
 
     // Rule 4: stimulation off before anything else shuts down, also after an error or a panic.
-    let off = device.apply(interlock.shutdown());
+    let off = device.apply(core.shutdown());
+    let stopped_at = monotonic_ns();
+    // The recording's proof that stimulation went off: one last sample with the drive left
+    // applied. Best effort: after an IPC failure there may be nobody to send it to.
+    let final_sent = ports.samples.publish(core.final_sample(stopped_at));
     let result = match result {
         Ok(r) => r,
         Err(panic) => {
             // Stimulation is off (or the device is beyond reach); report the bug itself.
-            drop(off);
+            drop((off, final_sent));
             std::panic::resume_unwind(panic);
         }
     };
+    let c = &ports.counters;
     info!(
-        "stimulation off; {} ticks, {} deadline misses, {} late wake-ups, {} interlock trips",
-        counters.ticks, counters.deadline_misses, counters.late_wakeups, counters.interlock_trips
+        "stimulation off at t_mono_ns={stopped_at}; {} ticks, {} deadline misses, {} late wake-ups, {} interlock trips, {} foreign commands",
+        c.ticks,
+        c.deadline_misses,
+        c.late_wakeups,
+        c.interlock_trips,
+        core.interlock().foreign_commands()
     );
-    for line in latency.report() {
+    if let Err(e) = &final_sent {
+        warn!("could not publish the final sample: {e}");
+    }
+    for line in ports.latency.report() {
         info!("latency {line}");
     }
-    status.finish(&counters, &latency)?;
+    ports.status.finish(&ports.counters, &ports.latency)?;
     off.context("device: stimulation off at shutdown")?;
     result
 }
 
-/// Waits for Command `k` until `until_ns`; returns it with its arrival time. Older commands
-/// (answers to earlier ticks that came late) are discarded. The replay source waits the same way.
-pub(crate) fn wait_for_command(
-    commands: &Sub<Command>,
+fn tick_until_stopped(
+    cfg: &Config,
+    core: &mut TickCore,
+    device: &mut dyn Device,
+    ports: &mut Ports,
+    shutdown: &Shutdown,
+) -> anyhow::Result<()> {
+    let period = cfg.device.wall_tick_ns();
+    let t0 = monotonic_ns() + START_DELAY_NS;
+    for k in 0u64.. {
+        let scheduled = t0 + k * period;
+        sleep_until(scheduled);
+        let wake = monotonic_ns();
+        if shutdown.requested() {
+            break;
+        }
+        ports.latency.record(Hop::TickJitter, wake - scheduled);
+
+        let reading = device.read().context("device read")?;
+        let (sample, stop) = core.sense(k, wake, &reading);
+        if let Some(drive) = stop {
+            device
+                .apply(drive)
+                .context("device: stop on sensor fault")?;
+        }
+        let t_pub = ports.samples.publish(sample)?;
+        ports.latency.record(Hop::Compute, t_pub - wake);
+
+        // Command k is due before tick k+1. If the OS woke us late, the chain still gets half
+        // a period to answer, so a stall costs the ticks it covers and no more.
+        let deadline = scheduled + period;
+        if wake - scheduled > period / 2 {
+            ports.counters.late_wakeups += 1;
+        }
+        let until = deadline.max(wake + period / 2);
+        let received = wait_settling_watchdog(cfg, core, device, ports, k, until)?;
+        if shutdown.requested() {
+            // SIGTERM while waiting: stop now, not at the next tick.
+            break;
+        }
+        let now = monotonic_ns();
+        let settled = core.settle(now, deadline, received.as_ref(), &reading);
+        device
+            .apply(settled.verdict.drive)
+            .context("device write")?;
+        if settled.verdict.newly_tripped {
+            // The stamp (monotonic, after the device write) lets people time the stop.
+            warn!(
+                "interlock tripped at tick {k}: {}; stimulation off at t_mono_ns={}",
+                settled.verdict.reason.describe(),
+                monotonic_ns()
+            );
+        } else if settled.rearmed {
+            info!("interlock armed at tick {k}: valid commands");
+        }
+        if let Some(l) = settled.latency_ns {
+            ports.latency.record(Hop::EndToEnd, l);
+        }
+        let c = &mut ports.counters;
+        c.deadline_misses += u64::from(settled.deadline_missed);
+        c.seq = k;
+        c.t_sample_ns = wake;
+        c.ticks = k + 1;
+        c.interlock_trips = core.interlock().trips();
+        ports.status.tick(now, &ports.counters, &ports.latency)?;
+    }
+    Ok(())
+}
+
+/// Waits for the answer to Sample k until `until_ns`. Rule 3 at once: if the watchdog expires
+/// while stimulating and waiting, stimulation stops at that moment, and the core latches the
+/// trip, so an answer that arrives later in the tick does not resume it.
+fn wait_settling_watchdog(
+    cfg: &Config,
+    core: &mut TickCore,
+    device: &mut dyn Device,
+    ports: &Ports,
     k: u64,
     until_ns: u64,
-) -> anyhow::Result<Option<(Command, u64)>> {
+) -> anyhow::Result<Option<Received>> {
+    if let Some(expiry) = core.watchdog_deadline_ns().filter(|e| *e < until_ns) {
+        if let Some(r) = wait_for_command(ports, core, k, expiry)? {
+            return Ok(Some(r));
+        }
+        let (drive, _) = core.watchdog_stop();
+        device.apply(drive).context("device: stop on watchdog")?;
+        warn!(
+            "stimulation off at t_mono_ns={}: no valid command for {} ms (tick {k})",
+            monotonic_ns(),
+            cfg.safety.watchdog_ms
+        );
+    }
+    wait_for_command(ports, core, k, until_ns)
+}
+
+/// Waits for the pinned controller's Command `k` until `until_ns`, or returns at once a command
+/// from any other publisher while the pinned one lives (the interlock rejects it and trips).
+/// A pinned controller that has gone (a restarted one takes its place) is released: the new one
+/// arms the interlock from 0. Older commands of the controller (answers that came late) are
+/// discarded.
+fn wait_for_command(
+    ports: &Ports,
+    core: &mut TickCore,
+    k: u64,
+    until_ns: u64,
+) -> anyhow::Result<Option<Received>> {
+    wait_for(
+        &ports.commands,
+        until_ns,
+        Some(ports.shutdown),
+        |received| {
+            let publisher = received.publisher;
+            match core.interlock().pinned_publisher() {
+                Some(p) if p != publisher => {
+                    if pinned_is_gone(ports.ipc, p)? {
+                        info!(
+                            "the session's controller is gone; a new one must arm the interlock from 0"
+                        );
+                        core.release_controller();
+                        Ok(received.command.seq == k)
+                    } else {
+                        warn!(
+                            "command from publisher {publisher:#x}, not the session's controller {p:#x}: rejected"
+                        );
+                        Ok(true)
+                    }
+                }
+                _ => Ok(received.command.seq == k),
+            }
+        },
+    )
+}
+
+/// Receives commands until `accept` takes one, `until_ns` (monotonic) passes or a shutdown is
+/// requested. The replay source waits the same way.
+pub(crate) fn wait_for(
+    commands: &Sub<Command>,
+    until_ns: u64,
+    shutdown: Option<&Shutdown>,
+    mut accept: impl FnMut(&Received) -> anyhow::Result<bool>,
+) -> anyhow::Result<Option<Received>> {
     loop {
-        while let Some(c) = commands.try_recv()? {
-            if c.seq == k {
-                return Ok(Some((c, monotonic_ns())));
+        if shutdown.is_some_and(Shutdown::requested) {
+            return Ok(None);
+        }
+        while let Some((command, publisher)) = commands.try_recv_with_origin()? {
+            let received = Received {
+                command,
+                publisher,
+                arrived_ns: monotonic_ns(),
+            };
+            if accept(&received)? {
+                return Ok(Some(received));
             }
         }
         let now = monotonic_ns();
@@ -219,4 +270,10 @@ pub(crate) fn wait_for_command(
         }
         commands.wait_answer(Duration::from_nanos(until_ns - now))?;
     }
+}
+
+/// True when the pinned controller's publisher has left the command topic (its node died and
+/// was cleaned up, or it shut down). Only on the rare path of a command from someone else.
+fn pinned_is_gone(ipc: &Ipc, pinned: PublisherId) -> anyhow::Result<bool> {
+    Ok(!ipc.publisher_ids::<Command>()?.contains(&pinned))
 }

@@ -14,9 +14,8 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use serde::Serialize;
 
-use fes_acquisition::device::{Device, Drive};
-use fes_acquisition::interlock::{Interlock, Limits};
-use fes_acquisition::torque::MeasuredTorque;
+use fes_acquisition::device::Device;
+use fes_acquisition::tick::{Received, TickCore};
 use fes_acquisition::virtual_subject::VirtualSubject;
 use fes_controller::control::{Controller, Plan};
 use fes_estimator::calibration::{Calibrator, FIT_DELAY_TICKS, disturbed};
@@ -166,14 +165,11 @@ fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyho
     cfg.validate().context("assist evaluation config")?;
     let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
     let fresh = subject.muscle().test_force_n(TEST_PW_US, TEST_S);
-    let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut estimator = Estimator::new(&cfg);
     let mut controller = Controller::new(Plan::from_config(&cfg)?);
-    let mut interlock = Interlock::new(Limits::from_config(&cfg.safety));
+    // Acquisition's own tick core: the same Sample and the same interlock as the live loop.
+    let mut core = TickCore::new(&cfg, true);
 
-    let mut applied = Drive::default();
-    let mut state_flags = 0u32;
-    let mut reason = 0u32;
     let mut start: Option<u64> = None;
     let exercise_ticks = (exercise_s / TICK_S).round() as u64;
     // Needed torque of the last command, judged when its period is over.
@@ -207,37 +203,26 @@ fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyho
         if start.is_none() && k as f64 * TICK_S > CALIBRATION_LIMIT_S {
             bail!("{label}: no calibration within {CALIBRATION_LIMIT_S} s");
         }
-        let t = eq6.step(&r);
-        let mut flags = sample_flags::SIMULATED | state_flags;
-        if applied.pw_us > 0.0 {
-            flags |= sample_flags::STIMULATING;
+        let (sample, stop) = core.sense(k, k * TICK_NS, &r);
+        if let Some(drive) = stop {
+            subject.apply(drive).context("virtual subject")?;
         }
-        let sample = Sample {
-            seq: k,
-            t_sample_ns: k * TICK_NS,
-            t_publish_ns: k * TICK_NS,
-            pw_us: applied.pw_us,
-            elbow_rad: r.elbow_rad,
-            sea_deflection_rad: r.sea_deflection_rad,
-            tau_g_nm: t.tau_g_nm,
-            tau_a_nm: t.tau_a_nm,
-            z_nm: t.z_nm,
-            motor_nm: applied.motor.torque_nm(),
-            tau_fes_true_nm: r.tau_fes_true_nm,
-            command_latency_ns: 0,
-            flags,
-            trip_reason: reason,
-        };
         let (estimate, calibration) = estimator.step(&sample);
         if let Some(c) = calibration {
             controller.calibrated(&c);
         }
         let cmd = controller.step(&sample, Some(&estimate));
-        let verdict = interlock.step(k * TICK_NS + TICK_NS / 2, Some(&cmd), &r);
+        let now = k * TICK_NS + TICK_NS / 2;
+        let received = Received {
+            command: cmd,
+            publisher: 1,
+            arrived_ns: now,
+        };
+        let verdict = core
+            .settle(now, (k + 1) * TICK_NS, Some(&received), &r)
+            .verdict;
         subject.apply(verdict.drive).context("virtual subject")?;
-        applied = verdict.drive;
-        state_flags = verdict.flags;
-        reason = verdict.reason as u32;
+        let applied = verdict.drive;
 
         if start.is_none() && cmd.mode == Mode::Assist as u32 {
             start = Some(k);
@@ -298,7 +283,7 @@ fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyho
         stimulation_s: stim_ticks as f64 * TICK_S,
         rests,
         forced_rest_s: forced_ticks as f64 * TICK_S,
-        interlock_trips: interlock.trips(),
+        interlock_trips: core.interlock().trips(),
         fes_fraction: fes_sum / needed_sum,
         share_by_minute: minutes
             .iter()

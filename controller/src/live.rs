@@ -10,7 +10,7 @@ use fes_shared::clock::monotonic_ns;
 use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, wait_any};
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Calibration, Command, Estimate, Mode, Process, Sample};
+use fes_shared::messages::{Calibration, Command, Estimate, Mode, Process, Sample, sample_flags};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, StatusReporter};
@@ -26,7 +26,8 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
     // Published just before the first calibrated estimate, and kept in history for a restarted
     // controller: drained before the estimates, never woken for.
     let calibrations = ipc.polled_subscriber::<Calibration>()?;
-    let commands = ipc.publisher::<Command>()?;
+    // Refused when another controller already commands this namespace's acquisition.
+    let commands = ipc.sole_publisher::<Command>()?;
     let mut status = StatusReporter::new(&ipc, Process::Controller, rt)?;
 
     let mut controller = Controller::new(plan);
@@ -67,6 +68,10 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
         estimates.clear_wakeups();
 
         while let Some(s) = samples.try_recv()? {
+            if s.flags & sample_flags::FINAL != 0 {
+                // Acquisition has stopped: the final sample answers no tick.
+                continue;
+            }
             if let Some(old) = pending.replace(s) {
                 // A newer sample overtook one that never got its estimate: answer it without.
                 publish(

@@ -107,6 +107,10 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     while !shutdown.requested() {
         samples.wait(IDLE_WAIT)?;
         while let Some(sample) = samples.try_recv()? {
+            if sample.flags & sample_flags::FINAL != 0 {
+                // Acquisition has stopped: the final sample answers no tick.
+                continue;
+            }
             let woke = monotonic_ns();
             if let Some(e) = expected_seq
                 && sample.seq > e

@@ -283,7 +283,8 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         );
     }
     while failure.is_none() {
-        std::thread::sleep(Duration::from_millis(20));
+        // A dead process is noticed within 5 ms: the session, acquisition first, stops then.
+        std::thread::sleep(Duration::from_millis(5));
         monitor.drain();
         if shutdown.requested() {
             info!("stop requested");

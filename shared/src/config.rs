@@ -16,6 +16,43 @@ pub const TICK_S: f64 = TICK_NS as f64 * 1e-9;
 /// No config can allow more pulse width than this (us): the usual stimulator range.
 pub const HARD_PW_LIMIT_US: f64 = 500.0;
 
+// Hard bounds of the safety rules (DESIGN.md rule 8): a config may tighten every rule and loosen
+// none past these. The README's Safety section gives each with its reason.
+
+/// Fastest pulse-width rise (us per 10 ms): 0 to 500 us in no less than 100 ms. Stimulators ramp
+/// over 0.5-2 s to spare the subject a jolt; a larger step is a switch, not a ramp.
+pub const HARD_SLEW_UP_US_PER_10MS: f64 = 50.0;
+/// Longest watchdog (ms): ten ticks. Longer, and a dead controller leaves the person stimulated
+/// for a noticeable fraction of a second at whatever it last asked.
+pub const HARD_WATCHDOG_MAX_MS: f64 = 100.0;
+/// Shortest watchdog, in wall ticks: one late tick must not trip it, and a watchdog shorter than
+/// a tick would trip on every tick.
+pub const HARD_WATCHDOG_MIN_TICKS: f64 = 1.5;
+/// Fewest consecutive valid commands before stimulation resumes after a trip: 50 ms of a sane
+/// controller, so one lucky command after a fault does not restart stimulation.
+pub const HARD_RESUME_MIN: u32 = 5;
+/// Longest continuous stimulation (s): FES exercise trains stay well below this; longer trains
+/// fatigue the muscle quickly and heat the skin under the electrodes.
+pub const HARD_CONTINUOUS_MAX_S: f64 = 30.0;
+/// Shortest forced rest (s): less than this gives the muscle no recovery.
+pub const HARD_REST_MIN_S: f64 = 5.0;
+/// Longest dose window (s); the interlock keeps one bucket per second of it.
+pub const HARD_DOSE_WINDOW_MAX_S: f64 = 600.0;
+/// Shortest dose window (s): shorter, and it is only the continuous limit again.
+pub const HARD_DOSE_WINDOW_MIN_S: f64 = 10.0;
+/// Highest duty within a dose window: short gaps must never allow stimulation all the time.
+pub const HARD_DOSE_DUTY_MAX: f64 = 0.8;
+/// Largest motor torque (N.m): about twice what an assisted elbow needs (gravity 2-3 N.m plus
+/// 2-4 N.m of exercise); the motor can hurt a joint, so no config may allow more.
+pub const HARD_MOTOR_MAX_NM: f64 = 15.0;
+/// Fastest motor torque change (N.m per 10 ms): 100 N.m/s.
+pub const HARD_MOTOR_SLEW_NM_PER_10MS: f64 = 1.0;
+/// Plausible elbow range can be no wider than this (rad): beyond full extension or flexion.
+pub const HARD_ELBOW_MIN_RAD: f64 = -0.5;
+pub const HARD_ELBOW_MAX_RAD: f64 = 2.8;
+/// Largest plausible SEA deflection (rad).
+pub const HARD_DEFLECTION_MAX_RAD: f64 = 1.0;
+
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read config {path}")]
@@ -160,20 +197,28 @@ impl Rt {
     }
 }
 
-/// The interlock in acquisition (DESIGN.md, safety rules 1-5).
+/// The interlock in acquisition (DESIGN.md, safety rules 1-8). Every rule about the person
+/// counts session time (monotonic time times `device.time_scale`), never ticks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Safety {
     /// Highest pulse width ever applied (us); at most 500 us. Commands above it are rejected.
     pub pw_max_us: f64,
-    /// Largest pulse-width increase per tick (us); decreases are never limited.
-    pub slew_up_us_per_tick: f64,
+    /// Largest pulse-width increase per 10 ms of session time (us); decreases are never limited.
+    /// (Named `slew_up_us_per_tick` before: the old name is still read.)
+    #[serde(alias = "slew_up_us_per_tick")]
+    pub slew_up_us_per_10ms: f64,
     /// Stimulation stops when no valid command arrived for this long (ms of wall time).
     pub watchdog_ms: f64,
     /// Longest continuous stimulation before a forced rest (s of session time).
     pub max_continuous_stim_s: f64,
     /// Length of the forced rest (s of session time).
     pub forced_rest_s: f64,
+    /// Sliding window of the dose limit (s of session time, whole seconds).
+    pub dose_window_s: f64,
+    /// Most stimulation within any dose window (s); reaching it forces a rest. Unlike the
+    /// continuous limit, short gaps cannot reset it.
+    pub max_dose_s: f64,
     /// Consecutive valid commands needed before stimulation resumes after a trip.
     pub resume_after_valid: u32,
     /// Plausible elbow angle range (rad); outside it stimulation stops.
@@ -183,21 +228,26 @@ pub struct Safety {
     pub max_deflection_rad: f64,
     /// Largest motor torque magnitude a command may ask for (N.m).
     pub motor_max_nm: f64,
+    /// Largest change of the applied motor torque per 10 ms of session time (N.m).
+    pub motor_slew_nm_per_10ms: f64,
 }
 
 impl Default for Safety {
     fn default() -> Self {
         Self {
             pw_max_us: 350.0,
-            slew_up_us_per_tick: 20.0,
+            slew_up_us_per_10ms: 20.0,
             watchdog_ms: 30.0,
             max_continuous_stim_s: 8.0,
             forced_rest_s: 10.0,
+            dose_window_s: 60.0,
+            max_dose_s: 36.0,
             resume_after_valid: 10,
             elbow_min_rad: -0.3,
             elbow_max_rad: 2.6,
             max_deflection_rad: 0.8,
             motor_max_nm: 10.0,
+            motor_slew_nm_per_10ms: 0.5,
         }
     }
 }
@@ -549,6 +599,96 @@ impl Default for Recorder {
 }
 
 impl Config {
+    /// The interlock's rules within their hard bounds (rule 8).
+    fn validate_safety(&self) -> Result<(), ConfigError> {
+        let s = &self.safety;
+        positive_at_most("safety.pw_max_us", s.pw_max_us, HARD_PW_LIMIT_US)?;
+        positive_at_most(
+            "safety.slew_up_us_per_10ms",
+            s.slew_up_us_per_10ms,
+            HARD_SLEW_UP_US_PER_10MS,
+        )?;
+        let wall_tick_ms = self.device.wall_tick_ns() as f64 * 1e-6;
+        let min_watchdog_ms = HARD_WATCHDOG_MIN_TICKS * wall_tick_ms;
+        if !(s.watchdog_ms >= min_watchdog_ms && s.watchdog_ms <= HARD_WATCHDOG_MAX_MS) {
+            return Err(invalid(
+                "safety.watchdog_ms",
+                format!(
+                    "{} ms must be at least {min_watchdog_ms} ms ({HARD_WATCHDOG_MIN_TICKS} wall ticks) and at most {HARD_WATCHDOG_MAX_MS} ms",
+                    s.watchdog_ms
+                ),
+            ));
+        }
+        positive_at_most(
+            "safety.max_continuous_stim_s",
+            s.max_continuous_stim_s,
+            HARD_CONTINUOUS_MAX_S,
+        )?;
+        if !(s.forced_rest_s >= HARD_REST_MIN_S && s.forced_rest_s <= 600.0) {
+            return Err(invalid(
+                "safety.forced_rest_s",
+                format!("{} s must be {HARD_REST_MIN_S}-600 s", s.forced_rest_s),
+            ));
+        }
+        if !(s.dose_window_s >= HARD_DOSE_WINDOW_MIN_S
+            && s.dose_window_s <= HARD_DOSE_WINDOW_MAX_S
+            && s.dose_window_s.fract() == 0.0)
+        {
+            return Err(invalid(
+                "safety.dose_window_s",
+                format!(
+                    "{} s must be whole seconds, {HARD_DOSE_WINDOW_MIN_S}-{HARD_DOSE_WINDOW_MAX_S} s",
+                    s.dose_window_s
+                ),
+            ));
+        }
+        positive_at_most(
+            "safety.max_dose_s",
+            s.max_dose_s,
+            HARD_DOSE_DUTY_MAX * s.dose_window_s,
+        )?;
+        if s.max_dose_s < s.max_continuous_stim_s {
+            return Err(invalid(
+                "safety.max_dose_s",
+                "must be at least safety.max_continuous_stim_s (else it is the continuous limit)",
+            ));
+        }
+        if !(s.resume_after_valid >= HARD_RESUME_MIN && s.resume_after_valid <= 1000) {
+            return Err(invalid(
+                "safety.resume_after_valid",
+                format!(
+                    "{} must be {HARD_RESUME_MIN}-1000 commands",
+                    s.resume_after_valid
+                ),
+            ));
+        }
+        positive_at_most(
+            "safety.max_deflection_rad",
+            s.max_deflection_rad,
+            HARD_DEFLECTION_MAX_RAD,
+        )?;
+        positive_at_most("safety.motor_max_nm", s.motor_max_nm, HARD_MOTOR_MAX_NM)?;
+        positive_at_most(
+            "safety.motor_slew_nm_per_10ms",
+            s.motor_slew_nm_per_10ms,
+            HARD_MOTOR_SLEW_NM_PER_10MS,
+        )?;
+        if !(s.elbow_min_rad.is_finite()
+            && s.elbow_max_rad.is_finite()
+            && s.elbow_min_rad < s.elbow_max_rad
+            && s.elbow_min_rad >= HARD_ELBOW_MIN_RAD
+            && s.elbow_max_rad <= HARD_ELBOW_MAX_RAD)
+        {
+            return Err(invalid(
+                "safety.elbow_max_rad",
+                format!(
+                    "the range must be finite, safety.elbow_min_rad below safety.elbow_max_rad, within {HARD_ELBOW_MIN_RAD}..{HARD_ELBOW_MAX_RAD} rad"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// Reads, parses and validates a config file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
@@ -596,39 +736,6 @@ impl Config {
 
         positive_at_most("rt.spin_us", self.rt.spin_us, 5000.0)?;
 
-        let s = &self.safety;
-        positive_at_most("safety.pw_max_us", s.pw_max_us, HARD_PW_LIMIT_US)?;
-        positive_at_most(
-            "safety.slew_up_us_per_tick",
-            s.slew_up_us_per_tick,
-            HARD_PW_LIMIT_US,
-        )?;
-        positive_at_most("safety.watchdog_ms", s.watchdog_ms, 1000.0)?;
-        positive_at_most(
-            "safety.max_continuous_stim_s",
-            s.max_continuous_stim_s,
-            600.0,
-        )?;
-        positive_at_most("safety.forced_rest_s", s.forced_rest_s, 600.0)?;
-        positive_at_most(
-            "safety.max_deflection_rad",
-            s.max_deflection_rad,
-            std::f64::consts::PI,
-        )?;
-        positive_at_most("safety.motor_max_nm", s.motor_max_nm, 50.0)?;
-        if s.resume_after_valid == 0 {
-            return Err(invalid("safety.resume_after_valid", "must be at least 1"));
-        }
-        if !(s.elbow_min_rad.is_finite()
-            && s.elbow_max_rad.is_finite()
-            && s.elbow_min_rad < s.elbow_max_rad)
-        {
-            return Err(invalid(
-                "safety.elbow_max_rad",
-                "must be finite and above safety.elbow_min_rad",
-            ));
-        }
-
         let d = &self.device;
         match d.replay_file() {
             _ if d.source == "virtual" => {}
@@ -644,6 +751,9 @@ impl Config {
             }
         }
         positive_at_most("device.time_scale", d.time_scale, 100.0)?;
+        // After the time scale: the watchdog's lower bound is in wall ticks.
+        self.validate_safety()?;
+        let s = &self.safety;
         if d.wall_tick_ns() as f64 <= s.watchdog_ms * 1e6 / 100.0 {
             return Err(invalid(
                 "device.time_scale",
@@ -712,10 +822,10 @@ impl Config {
                     ),
                 ));
             }
-            if peak / p.up_steps.max(1) as f64 > s.slew_up_us_per_tick {
+            if peak / p.up_steps.max(1) as f64 > s.slew_up_us_per_10ms {
                 return Err(invalid(
                     format!("protocol.peaks_us[{i}]"),
-                    "its ramp step is larger than safety.slew_up_us_per_tick: the interlock would distort it",
+                    "its ramp step is larger than safety.slew_up_us_per_10ms: the interlock would distort it",
                 ));
             }
         }
@@ -881,10 +991,12 @@ impl Config {
         non_negative_at_most("assist.resume_s", a.resume_s, 3600.0)?;
         positive_at_most("assist.index_pw_us", a.index_pw_us, s.pw_max_us)?;
         positive_at_most("assist.pw_rate_us_per_s", a.pw_rate_us_per_s, 100_000.0)?;
+        // The controller's own torque ramp must fit inside the interlock's, or the interlock
+        // would distort every change the exercise asks for.
         positive_at_most(
             "assist.motor_rate_nm_per_s",
             a.motor_rate_nm_per_s,
-            10_000.0,
+            s.motor_slew_nm_per_10ms / TICK_S,
         )?;
         non_negative_at_most("assist.kp_nm_per_rad", a.kp_nm_per_rad, 1000.0)?;
         non_negative_at_most("assist.kd_nms_per_rad", a.kd_nms_per_rad, 100.0)?;
@@ -973,6 +1085,63 @@ mod tests {
                 "{file}: error '{err}' does not name {field}"
             );
         }
+    }
+
+    /// Rule 8: no config loosens a rule past its hard bound; the refusal names the field.
+    #[test]
+    fn hard_bounds_refuse_configs_that_weaken_a_rule() {
+        let cases = [
+            (
+                "[safety]\nslew_up_us_per_10ms = 500.0",
+                "safety.slew_up_us_per_10ms",
+            ),
+            (
+                "[safety]\nslew_up_us_per_tick = 500.0",
+                "safety.slew_up_us_per_10ms",
+            ),
+            ("[safety]\nwatchdog_ms = 1000.0", "safety.watchdog_ms"),
+            ("[safety]\nwatchdog_ms = 5.0", "safety.watchdog_ms"),
+            // A tick at time scale 1 is 10 ms: a 12 ms watchdog trips on one late tick.
+            ("[safety]\nwatchdog_ms = 12.0", "safety.watchdog_ms"),
+            (
+                "[safety]\nresume_after_valid = 1",
+                "safety.resume_after_valid",
+            ),
+            ("[safety]\nmotor_max_nm = 50.0", "safety.motor_max_nm"),
+            (
+                "[safety]\nmotor_slew_nm_per_10ms = 5.0",
+                "safety.motor_slew_nm_per_10ms",
+            ),
+            (
+                "[safety]\nmax_continuous_stim_s = 120.0",
+                "safety.max_continuous_stim_s",
+            ),
+            ("[safety]\nforced_rest_s = 1.0", "safety.forced_rest_s"),
+            ("[safety]\nmax_dose_s = 59.0", "safety.max_dose_s"),
+            ("[safety]\ndose_window_s = 3600.0", "safety.dose_window_s"),
+            ("[safety]\ndose_window_s = 60.5", "safety.dose_window_s"),
+            ("[safety]\nelbow_max_rad = 3.5", "safety.elbow_max_rad"),
+            (
+                "[safety]\nmax_deflection_rad = 2.0",
+                "safety.max_deflection_rad",
+            ),
+            (
+                "[safety]\nmotor_slew_nm_per_10ms = 0.2\n[assist]\nmotor_rate_nm_per_s = 40.0",
+                "assist.motor_rate_nm_per_s",
+            ),
+        ];
+        for (toml, field) in cases {
+            let err = Config::parse(toml).expect_err(toml).to_string();
+            assert!(
+                err.contains(field),
+                "{toml}: error '{err}' does not name {field}"
+            );
+        }
+        // At ten times real time a tick is 1 ms of wall time: a 5 ms watchdog is fine there.
+        Config::parse("[device]\ntime_scale = 10.0\n[safety]\nwatchdog_ms = 5.0").unwrap();
+        // The old name of the slew field still reads.
+        let cfg = Config::parse("[safety]\nslew_up_us_per_tick = 15.0").unwrap();
+        assert_eq!(cfg.safety.slew_up_us_per_10ms, 15.0);
     }
 
     #[test]

@@ -163,6 +163,45 @@ impl Ipc {
         Ok(Pub { port, notifier })
     }
 
+    /// Like [`Self::publisher`], but refuses when the topic already has a publisher: the
+    /// process that owns a topic (acquisition its samples, the controller its commands) must be
+    /// the only one, or two sessions would be mixed into one. A crashed owner's publisher does
+    /// not count: opening the service cleans dead nodes up first.
+    pub fn sole_publisher<M: Message>(&self) -> Result<Pub<M>, IpcError> {
+        let others = self.publisher_ids::<M>()?;
+        if !others.is_empty() {
+            return Err(IpcError {
+                context: format!("publish on topic {}", M::TOPIC),
+                source: format!(
+                    "it already has {} publisher(s) in namespace '{}': another {} is running there",
+                    others.len(),
+                    self.namespace,
+                    match M::TOPIC {
+                        "sample" => "acquisition",
+                        "command" => "controller",
+                        _ => "process",
+                    }
+                )
+                .into(),
+            });
+        }
+        self.publisher()
+    }
+
+    /// The unique ids of the live publishers of `M` (dead nodes are cleaned up first). Not for
+    /// the hot path: it opens the service and allocates.
+    pub fn publisher_ids<M: Message>(&self) -> Result<Vec<u128>, IpcError> {
+        // Cleans the ports of dead nodes, so a crashed process's publisher is gone.
+        let _ = self.node.try_cleanup_dead_nodes();
+        let svc = self.pubsub::<M>()?;
+        let mut ids = Vec::new();
+        svc.dynamic_config().list_publishers(|p| {
+            ids.push(p.publisher_id.value());
+            CallbackProgression::Continue
+        });
+        Ok(ids)
+    }
+
     /// A subscriber of `M` with a listener to sleep on until the next message.
     pub fn subscriber<M: Message>(&self) -> Result<Sub<M>, IpcError> {
         let port = self
@@ -214,6 +253,11 @@ pub struct Pub<M: Message> {
 }
 
 impl<M: Message> Pub<M> {
+    /// This publisher's unique id, as its subscribers see it on every message.
+    pub fn id(&self) -> u128 {
+        self.port.id().value()
+    }
+
     /// Stamps `t_publish_ns`, sends, and wakes the listeners. Returns the stamp.
     pub fn publish(&self, mut msg: M) -> Result<u64, IpcError> {
         let sample = self.port.loan_uninit().map_err(err("loan"))?;
@@ -249,6 +293,19 @@ impl<M: Message> Sub<M> {
     pub fn try_recv(&self) -> Result<Option<M>, IpcError> {
         let msg = self.port.receive().map_err(err("receive"))?.map(|s| *s);
         if let Some(m) = &msg {
+            self.last_publish_ns.set(m.t_publish_ns());
+        }
+        Ok(msg)
+    }
+
+    /// Like [`Self::try_recv`], with the unique id of the publisher that sent the message.
+    pub fn try_recv_with_origin(&self) -> Result<Option<(M, u128)>, IpcError> {
+        let msg = self
+            .port
+            .receive()
+            .map_err(err("receive"))?
+            .map(|s| (*s, s.header().publisher_id().value()));
+        if let Some((m, _)) = &msg {
             self.last_publish_ns.set(m.t_publish_ns());
         }
         Ok(msg)

@@ -170,6 +170,24 @@ impl Launch {
         self.child.as_ref().map_or(0, Child::id)
     }
 
+    /// The PID of the launcher's child running `binary` (e.g. `fes-controller`), found among
+    /// the launcher's children in /proc, once it runs.
+    pub fn child_pid(&self, binary: &str) -> Option<u32> {
+        let tasks = std::fs::read_dir(format!("/proc/{}/task", self.pid())).ok()?;
+        tasks
+            .flatten()
+            .filter_map(|t| std::fs::read_to_string(t.path().join("children")).ok())
+            .flat_map(|c| {
+                c.split_whitespace()
+                    .filter_map(|p| p.parse::<u32>().ok())
+                    .collect::<Vec<_>>()
+            })
+            .find(|pid| {
+                std::fs::read_to_string(format!("/proc/{pid}/comm"))
+                    .is_ok_and(|comm| comm.trim() == &binary[..binary.len().min(15)])
+            })
+    }
+
     /// Waits at most `limit` (a hang guard, not a timing assertion).
     pub fn wait(mut self, limit: Duration) -> Finished {
         let start = Instant::now();
@@ -268,6 +286,19 @@ impl Proc {
         let t = monotonic_ns();
         let _ = self.child.wait();
         t
+    }
+
+    /// Sends `signal` (SIGSTOP, SIGCONT, ...) to this process by PID; returns the monotonic
+    /// time right after it was sent.
+    pub fn signal(&self, signal: rustix::process::Signal) -> u64 {
+        let pid = rustix::process::Pid::from_raw(self.child.id() as i32).expect("a child's pid");
+        rustix::process::kill_process(pid, signal).expect("send a signal to a child");
+        monotonic_ns()
+    }
+
+    /// Whether it has exited, and how.
+    pub fn try_wait(&mut self) -> Option<ExitStatus> {
+        self.child.try_wait().ok().flatten()
     }
 
     /// The stderr lines so far.

@@ -38,6 +38,7 @@ struct Observer {
     statuses: Sub<Status>,
     seen: Vec<Sample>,
     seen_commands: Vec<Command>,
+    statuses_seen: Vec<Status>,
     _ipc: Ipc,
 }
 
@@ -50,6 +51,7 @@ impl Observer {
             statuses: ipc.polled_subscriber().unwrap(),
             seen: Vec::new(),
             seen_commands: Vec::new(),
+            statuses_seen: Vec::new(),
             _ipc: ipc,
         }
     }
@@ -60,6 +62,9 @@ impl Observer {
         }
         while let Some(c) = self.commands.try_recv().unwrap() {
             self.seen_commands.push(c);
+        }
+        while let Some(st) = self.statuses.try_recv().unwrap() {
+            self.statuses_seen.push(st);
         }
     }
 
@@ -80,11 +85,14 @@ impl Observer {
     fn start(&mut self, p: Process, ns: &Namespace, config: &Path) -> Proc {
         let proc = Proc::spawn(p, ns, config);
         let start = Instant::now();
-        'ready: loop {
-            while let Some(st) = self.statuses.try_recv().unwrap() {
-                if st.process == p as u32 && st.flags & status_flags::READY != 0 {
-                    break 'ready;
-                }
+        let from = self.statuses_seen.len();
+        loop {
+            self.drain();
+            if self.statuses_seen[from..]
+                .iter()
+                .any(|st| st.process == p as u32 && st.flags & status_flags::READY != 0)
+            {
+                break;
             }
             assert!(
                 start.elapsed() < Duration::from_secs(15),
@@ -345,8 +353,8 @@ fn acquisition_restarted_after_kill_9_runs_with_the_same_peers() {
     }
 }
 
-/// Publishes, for each sample seen, a command for the next tick before the controller can:
-/// acquisition takes the first command of its tick.
+/// A rogue beside the live controller: it answers every sample with a perfect command (the
+/// sample's seq and stamp) of its own, `count` times.
 fn inject(ns: &Namespace, obs: &mut Observer, rogue: Command, count: u64) -> u64 {
     let ipc = Ipc::open("rogue_controller", &ns.name).unwrap();
     let commands = ipc.publisher::<Command>().unwrap();
@@ -358,12 +366,12 @@ fn inject(ns: &Namespace, obs: &mut Observer, rogue: Command, count: u64) -> u64
         while let Some(s) = samples.try_recv().unwrap() {
             commands
                 .publish(Command {
-                    seq: s.seq + 1,
+                    seq: s.seq,
                     t_sample_ns: s.t_sample_ns,
                     ..rogue
                 })
                 .unwrap();
-            first_seq.get_or_insert(s.seq + 1);
+            first_seq.get_or_insert(s.seq);
             sent += 1;
         }
         obs.drain();
@@ -371,52 +379,263 @@ fn inject(ns: &Namespace, obs: &mut Observer, rogue: Command, count: u64) -> u64
     first_seq.unwrap()
 }
 
+/// Reason code of `Reason::ForeignPublisher`.
+const FOREIGN_PUBLISHER: u32 = 7;
+
+/// Waits for a rest between stimulations (the controller asks for 0) well before the next one.
+fn until_resting(obs: &mut Observer) {
+    obs.until(Duration::from_secs(20), "a rest", |o| {
+        let n = o.seen_commands.len();
+        n > 5
+            && o.seen_commands[n - 5..].iter().all(|c| c.pw_us == 0.0)
+            && o.seen.last().is_some_and(|s| s.pw_us == 0.0)
+    });
+}
+
+/// Rule 6: commands only from the session's one controller. A rogue publisher answers every
+/// sample before or after the controller with a command that is perfect in every field (its
+/// seq, its stamp, protocol mode), invalid ones too: none is ever applied, each stops
+/// stimulation, and the session resumes once the rogue is gone.
 #[test]
-fn commands_above_the_limit_or_not_finite_are_rejected_and_stop_stimulation() {
+fn commands_from_any_publisher_but_the_sessions_controller_are_never_applied() {
     let _machine = exclusive();
     let ns = Namespace::new("rogue");
     let config = write_config(&ns, "faults.toml", CONFIG);
     let (mut obs, _procs) = start_pipeline(&ns, &config);
-    for (name, pw, reason) in [("above the limit", 1000.0, 4u32), ("NaN", f64::NAN, 3u32)] {
+    let rogues = [
+        ("valid, 300 us during a rest", 300.0, true),
+        ("above the limit", 1000.0, false),
+        ("NaN", f64::NAN, false),
+    ];
+    for (name, pw, in_rest) in rogues {
         obs.until_stimulating(40.0);
+        if in_rest {
+            until_resting(&mut obs);
+        }
         let rogue = Command {
             pw_us: pw,
             mode: Mode::Protocol as u32,
             fes_share: 1.0,
             ..Command::default()
         };
-        let first = inject(&ns, &mut obs, rogue, 30);
+        let first = inject(&ns, &mut obs, rogue, 60);
         obs.until(Duration::from_secs(2), "samples after the injection", |o| {
-            o.seen.iter().any(|s| s.seq > first + 40)
+            o.seen.iter().any(|s| s.seq > first + 62)
         });
-        let tripped: Vec<&Sample> = obs
+        let during: Vec<&Sample> = obs
             .seen
             .iter()
-            .filter(|s| s.trip_reason == reason)
+            .filter(|s| (first + 2..=first + 60).contains(&s.seq))
             .collect();
-        assert!(
-            !tripped.is_empty(),
-            "{name}: the interlock never rejected the command"
-        );
-        // The sample after the first rejected command has stimulation off; none ever exceeded
-        // the limit.
-        let off = obs
-            .seen
+        assert!(during.len() > 50, "{name}: {} samples", during.len());
+        // Rejected and counted as a trip: from the first tick after the injection on. (A
+        // rogue that falls silent for ten ticks lets the controller re-arm: the count allows
+        // for one such pause of the test process.)
+        let rejected = during
             .iter()
-            .find(|s| s.seq > first && s.trip_reason == reason)
-            .unwrap();
-        assert_eq!(
-            off.pw_us, 0.0,
-            "{name}: stimulation on after a rejected command"
-        );
-        assert!(off.flags & sample_flags::INTERLOCK_TRIPPED != 0);
+            .filter(|s| s.pw_us == 0.0 && s.trip_reason == FOREIGN_PUBLISHER)
+            .count();
         assert!(
-            obs.seen.iter().all(|s| s.pw_us <= 350.0),
-            "{name}: above pw_max_us"
+            rejected * 2 >= during.len(),
+            "{name}: only {rejected} of {} samples rejected the rogue: {:?}",
+            during.len(),
+            during
+                .iter()
+                .map(|s| (s.seq, s.pw_us, s.trip_reason))
+                .collect::<Vec<_>>()
+        );
+        // Never applied: where the controller asked for no stimulation, there was none.
+        for s in &during {
+            let asked = obs.seen_commands.iter().find(|c| c.seq + 1 == s.seq);
+            if asked.is_some_and(|c| c.pw_us == 0.0) {
+                assert_eq!(
+                    s.pw_us, 0.0,
+                    "{name}: tick {} applied the rogue's command",
+                    s.seq
+                );
+            }
+        }
+        assert!(
+            obs.seen.iter().all(|s| s.pw_us <= 250.0),
+            "{name}: stimulation above the protocol's peak: the rogue's"
         );
     }
-    // Valid commands again: the interlock resumes.
+    // The rogue is gone: the controller's valid commands re-arm the interlock.
     obs.until_stimulating(40.0);
+}
+
+/// Rule 6: a second controller started into a running session refuses to start, and the
+/// session goes on under its own controller.
+#[test]
+fn a_second_controller_refuses_to_join_a_running_session() {
+    let _machine = exclusive();
+    let ns = Namespace::new("second_ctl");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let (mut obs, _procs) = start_pipeline(&ns, &config);
+    obs.until_stimulating(40.0);
+    let mut second = Proc::spawn(Process::Controller, &ns, &config);
+    let start = Instant::now();
+    let status = loop {
+        if let Some(status) = second.try_wait() {
+            break status;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(15),
+            "a second controller is running beside the first"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(
+        !status.success(),
+        "the second controller exited with success"
+    );
+    let said = second.lines().join("\n");
+    assert!(
+        said.contains("already has") && said.contains("controller"),
+        "the refusal does not say why: {said}"
+    );
+    let before = obs.seen.len();
+    obs.until(Duration::from_secs(20), "stimulation goes on", |o| {
+        o.seen[before..].iter().any(|s| s.pw_us >= 40.0)
+    });
+    assert!(
+        obs.seen.iter().all(|s| s.trip_reason != FOREIGN_PUBLISHER),
+        "the second controller's commands reached acquisition"
+    );
+}
+
+/// Rule 7 (issue 11 §1): a controller silent for 31-39 ms, longer than the 30 ms watchdog, that
+/// then answers again must not get its stimulation back at once: the expired watchdog is a
+/// latched trip, left only by the streak of valid commands and the ramp from 0.
+#[test]
+fn a_controller_stalled_past_the_watchdog_gets_stimulation_back_only_by_rearming() {
+    let _machine = exclusive();
+    let ns = Namespace::new("stall_ctl");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let (mut obs, procs) = start_pipeline(&ns, &config);
+    let controller = procs
+        .iter()
+        .find(|p| p.process == Process::Controller)
+        .unwrap();
+    let mut rng_state = 0x5eed_u64;
+    let mut stops = Vec::new();
+    for rep in 0..12 {
+        obs.until_stimulating(100.0);
+        // 31-39 ms, from a small seeded generator (the stall's length within the tick varies).
+        rng_state = rng_state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let stall_ms = 31 + (rng_state >> 33) % 9;
+        let t_stop = controller.signal(rustix::process::Signal::STOP);
+        std::thread::sleep(Duration::from_millis(stall_ms));
+        let t_cont = controller.signal(rustix::process::Signal::CONT);
+        stops.push((rep, stall_ms, t_stop, t_cont));
+        obs.until(Duration::from_secs(2), "samples after the stall", |o| {
+            o.seen.iter().filter(|s| s.t_sample_ns > t_cont).count() >= 8
+        });
+    }
+    for (rep, stall_ms, t_stop, t_cont) in stops {
+        // From the watchdog's expiry (at most 30 ms after the stop, plus the loop's slack) to
+        // 50 ms after the controller answers again (half the 10-command streak).
+        let window = t_stop + WATCHDOG_NS + SLACK_NS..=t_cont + 50_000_000;
+        let after: Vec<&Sample> = obs
+            .seen
+            .iter()
+            .filter(|s| window.contains(&s.t_sample_ns))
+            .collect();
+        assert!(!after.is_empty(), "rep {rep}: no samples after the stall");
+        assert!(
+            after
+                .iter()
+                .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
+            "rep {rep}: a {stall_ms} ms stall: stimulation came back without re-arming: {:?}",
+            after
+                .iter()
+                .map(|s| (s.seq, s.pw_us, s.trip_reason))
+                .collect::<Vec<_>>()
+        );
+    }
+    // Every stall was a trip, counted (in the next 1 Hz status).
+    let last_cont = obs.seen.last().map_or(0, |s| s.t_sample_ns);
+    obs.until(
+        Duration::from_secs(3),
+        "a status after the last stall",
+        |o| {
+            o.statuses_seen
+                .iter()
+                .any(|st| st.process == Process::Acquisition as u32 && st.t_publish_ns > last_cont)
+        },
+    );
+    let trips = obs
+        .statuses_seen
+        .iter()
+        .filter(|st| st.process == Process::Acquisition as u32)
+        .map(|st| st.interlock_trips)
+        .max()
+        .unwrap_or(0);
+    assert!(trips >= 12, "{trips} trips counted for 12 stalls");
+}
+
+/// Rule 7 (issue 11 §4): slew counts monotonic time. Acquisition stopped for 20-25 ms (within
+/// the watchdog) in the middle of a ramp catches up the missed ticks back to back; the pulse
+/// width must not rise faster in real time than the slew limit allows.
+#[test]
+fn after_a_stall_of_acquisition_the_ramp_rises_no_faster_in_real_time() {
+    let _machine = exclusive();
+    let ns = Namespace::new("stall_acq");
+    // The protocol asks for a full slew step every tick, so caught-up ticks would each rise one.
+    let config = write_config(
+        &ns,
+        "faults.toml",
+        &(CONFIG.replace("step_ms = 100.0", "step_ms = 10.0") + "slew_up_us_per_10ms = 12.5\n"),
+    );
+    let slew = 12.5;
+    let (mut obs, procs) = start_pipeline(&ns, &config);
+    let acquisition = procs
+        .iter()
+        .find(|p| p.process == Process::Acquisition)
+        .unwrap();
+    let mut stalls = 0;
+    for rep in 0..10 {
+        obs.until(Duration::from_secs(20), "a ramp up", |o| {
+            o.seen
+                .last()
+                .is_some_and(|s| (25.0..=100.0).contains(&s.pw_us))
+        });
+        let t_stop = acquisition.signal(rustix::process::Signal::STOP);
+        std::thread::sleep(Duration::from_millis(20 + rep % 6));
+        acquisition.signal(rustix::process::Signal::CONT);
+        obs.until(Duration::from_secs(2), "samples after the stall", |o| {
+            o.seen.iter().filter(|s| s.t_sample_ns > t_stop).count() >= 10
+        });
+        stalls += 1;
+    }
+    // Sample k shows the pulse width settled at the end of tick k-1: between samples i and j
+    // it rose at most one slew step per 10 ms between the settling ticks (their sample stamps
+    // stand for them), plus one step for the stamps' jitter.
+    let s = &obs.seen;
+    let mut worst: f64 = 0.0;
+    for i in 1..s.len() {
+        for j in i + 1..(i + 6).min(s.len()) {
+            if s[j].seq != s[i].seq + (j - i) as u64 {
+                continue;
+            }
+            let dt = s[j - 1].t_sample_ns.saturating_sub(s[i - 1].t_sample_ns) as f64 / 1e7;
+            let rise = s[j].pw_us - s[i].pw_us;
+            worst = worst.max(rise / (slew * (dt + 1.0)));
+            assert!(
+                rise <= slew * (dt + 1.0) + 1e-9,
+                "pulse width rose {rise} us between ticks {} and {} settled {:.2} ms apart",
+                s[i].seq,
+                s[j].seq,
+                dt * 10.0
+            );
+        }
+    }
+    eprintln!(
+        "{stalls} stalls of acquisition in a ramp; worst rise {:.2} of the bound",
+        worst
+    );
 }
 
 #[test]
@@ -690,5 +909,83 @@ fn in_assist_a_dead_estimator_leaves_the_motor_in_charge_and_a_dead_controller_h
         &[(0, t_kill, t_off)],
         &stalls,
         WATCHDOG_NS + SLACK_NS,
+    );
+}
+
+/// Rule 3 in the record (issue 11 §2): a controller killed under the launcher ends the session,
+/// and the recording itself shows that stimulation went off, within 30 ms of the kill: its last
+/// sample is acquisition's final one (pulse width 0, the motor holding), stamped when the
+/// stimulator was set to 0.
+#[test]
+fn a_recording_shows_stimulation_off_after_the_controller_is_killed_under_the_launcher() {
+    let _machine = exclusive();
+    let ns = Namespace::new("final_rec");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let probe = StallProbe::start(Duration::from_millis(1));
+    let launch = Launch::start(&ns, &config, 120.0);
+    // Watch only once the launcher has started its processes: it refuses a namespace in which
+    // someone else (our observer) is already running.
+    let start = Instant::now();
+    while launch.child_pid("fes-acquisition").is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "the launcher started no acquisition"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut obs = Observer::new(&ns);
+    obs.until_ramping_up();
+    let pid = launch
+        .child_pid("fes-controller")
+        .expect("the launcher's controller");
+    let pid = rustix::process::Pid::from_raw(pid as i32).unwrap();
+    rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+    let t_kill = fes_shared::clock::monotonic_ns();
+    let run = launch.wait(Duration::from_secs(60));
+    drop(obs);
+    let stalls = probe.finish();
+    let dir = ns.dir.join("recordings");
+    let recording = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap_or_else(|| panic!("no recording in {}:\n{}", dir.display(), run.stderr));
+    let log = fes_tests::read_recording(&recording);
+    let last = log.samples.last().expect("samples");
+    assert!(
+        last.flags & sample_flags::FINAL != 0,
+        "the recording does not end with acquisition's final sample: {last:?}"
+    );
+    assert_eq!(last.pw_us, 0.0);
+    assert_eq!(
+        last.flags & sample_flags::MOTOR_TORQUE,
+        0,
+        "the motor must hold"
+    );
+    assert!(
+        log.samples
+            .iter()
+            .filter(|s| s.flags & sample_flags::FINAL != 0)
+            .count()
+            == 1
+    );
+    let off = log
+        .samples
+        .iter()
+        .find(|s| s.t_sample_ns > t_kill && s.pw_us == 0.0)
+        .unwrap();
+    let after_ms = (off.t_sample_ns - t_kill) as f64 / 1e6;
+    eprintln!(
+        "controller killed under the launcher: the recording shows pulse width 0 {after_ms:.1} ms after the kill ({})",
+        if off.flags & sample_flags::FINAL != 0 {
+            "the final sample"
+        } else {
+            "a tick's sample"
+        }
+    );
+    assert!(
+        off.t_sample_ns - t_kill <= WATCHDOG_NS || stalled(&stalls, t_kill, off.t_sample_ns),
+        "stimulation off only {after_ms:.1} ms after the kill in the recording"
     );
 }

@@ -10,8 +10,7 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use fes_acquisition::device::Device;
-use fes_acquisition::interlock::{Interlock, Limits};
-use fes_acquisition::torque::MeasuredTorque;
+use fes_acquisition::tick::{Received, TickCore};
 use fes_acquisition::virtual_subject::VirtualSubject;
 use fes_controller::control::{Controller, Plan};
 use fes_controller::protocol::Protocol;
@@ -76,8 +75,8 @@ fn check(wake: Wake, tag: &str) {
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, &rt).unwrap();
 
     let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
-    let mut eq6 = MeasuredTorque::new(&cfg.subject);
-    let mut interlock = Interlock::new(Limits::from_config(&cfg.safety));
+    // Acquisition's own tick core, as the live loop runs it.
+    let mut core = TickCore::new(&cfg, true);
     let mut model = Model::new(&cfg.estimator, [3.0, 0.03, 0.0, 220.0], cfg.session.seed);
     let mut controller = Controller::new(Plan::Protocol(Protocol::new(&cfg.protocol)));
     let mut latency = Latency::new();
@@ -89,18 +88,8 @@ fn check(wake: Wake, tag: &str) {
     let mut tick = |k: u64| {
         let now = monotonic_ns();
         let reading = subject.read().unwrap();
-        let t = eq6.step(&reading);
-        samples_out
-            .publish(Sample {
-                seq: k,
-                t_sample_ns: now,
-                tau_g_nm: t.tau_g_nm,
-                tau_a_nm: t.tau_a_nm,
-                z_nm: t.z_nm,
-                elbow_rad: reading.elbow_rad,
-                ..Sample::default()
-            })
-            .unwrap();
+        let (sample, _) = core.sense(k, now, &reading);
+        samples_out.publish(sample).unwrap();
         samples_in
             .wait(std::time::Duration::from_millis(100))
             .unwrap();
@@ -119,9 +108,17 @@ fn check(wake: Wake, tag: &str) {
         commands_in
             .wait_answer(std::time::Duration::from_millis(100))
             .unwrap();
-        let command = commands_in.try_recv().unwrap().expect("command delivered");
-        let verdict = interlock.step(monotonic_ns(), Some(&command), &reading);
-        subject.apply(verdict.drive).unwrap();
+        let (command, publisher) = commands_in
+            .try_recv_with_origin()
+            .unwrap()
+            .expect("command delivered");
+        let received = Received {
+            command,
+            publisher,
+            arrived_ns: monotonic_ns(),
+        };
+        let settled = core.settle(monotonic_ns(), now + 10_000_000, Some(&received), &reading);
+        subject.apply(settled.verdict.drive).unwrap();
         latency.record(Hop::EndToEnd, monotonic_ns() - now);
         counters.ticks = k + 1;
         // Every tick asks; once a second of session time (100 ticks) it publishes.

@@ -17,7 +17,7 @@ pub mod sample_flags {
     pub const WATCHDOG: u32 = 1 << 3;
     /// Command k-1 did not reach acquisition before this tick (a deadline miss).
     pub const DEADLINE_MISSED: u32 = 1 << 4;
-    /// The continuous-stimulation limit forces a rest.
+    /// The continuous-stimulation or the dose limit forces a rest.
     pub const FORCED_REST: u32 = 1 << 5;
     /// A sensor reading was implausible (out of range or not finite).
     pub const SENSOR_FAULT: u32 = 1 << 6;
@@ -26,6 +26,12 @@ pub mod sample_flags {
     pub const REPLAYED: u32 = 1 << 7;
     /// The motor drove `motor_nm` on the arm (assist); without this bit it held its angle.
     pub const MOTOR_TORQUE: u32 = 1 << 8;
+    /// The forced rest comes from the dose limit (stimulation time within a sliding window).
+    pub const DOSE_LIMIT: u32 = 1 << 9;
+    /// The last sample of the session: acquisition published it after it stopped, with the
+    /// drive it left applied (pulse width 0, motor holding) and `t_sample_ns` the moment it did.
+    /// It answers no tick: the estimator and the controller ignore it.
+    pub const FINAL: u32 = 1 << 10;
     /// The interlock, not the controller, decided this tick's stimulation.
     pub const DISTURBED: u32 = INTERLOCK_TRIPPED | FORCED_REST;
 }
