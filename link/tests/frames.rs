@@ -87,7 +87,7 @@ fn reading_layout() {
     assert_eq!(r[0], 0x04);
     assert_eq!(field(&r, 0, 4), &42u32.to_le_bytes());
     assert_eq!(field(&r, 4, 8), &430_000u64.to_le_bytes());
-    assert_eq!(field(&r, 12, 4), &0.5236f32.to_le_bytes());
+    assert_eq!(field(&r, 12, 4), &0.6f32.to_le_bytes());
     assert_eq!(field(&r, 16, 4), &(-0.0125f32).to_le_bytes());
     assert_eq!(field(&r, 20, 1), &[10]);
     assert_eq!(field(&r, 21, 2), &1493u16.to_le_bytes());

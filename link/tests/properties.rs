@@ -140,11 +140,9 @@ fn any_frame() -> impl Strategy<Value = Frame> {
 /// Every frame `bytes` decode to, each asserted equal to `sent`; returns how many there were.
 fn only_frames_equal_to(sent: &Frame, bytes: &[u8]) -> Result<usize, TestCaseError> {
     let mut n = 0;
-    for r in decode_all(bytes) {
-        if let Ok(f) = r {
-            prop_assert_eq!(&f, sent);
-            n += 1;
-        }
+    for f in decode_all(bytes).into_iter().flatten() {
+        prop_assert_eq!(&f, sent);
+        n += 1;
     }
     Ok(n)
 }
@@ -182,12 +180,10 @@ proptest! {
             let i = at % w.len();
             w[i] = byte;
         }
-        for r in decode_all(&w) {
-            if let Ok(f) = r {
-                // Whatever decodes re-encodes to itself.
-                let again = wire(&f);
-                prop_assert_eq!(decode_all(&again), vec![Ok(f)]);
-            }
+        for f in decode_all(&w).into_iter().flatten() {
+            // Whatever decodes re-encodes to itself.
+            let again = wire(&f);
+            prop_assert_eq!(decode_all(&again), vec![Ok(f)]);
         }
     }
 

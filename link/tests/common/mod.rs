@@ -41,7 +41,7 @@ pub fn reading() -> Reading {
     Reading {
         seq: 42,
         t_board_us: 430_000,
-        elbow_rad: 0.5236,
+        elbow_rad: 0.6,
         sea_deflection_rad: -0.0125,
         samples: 10,
         applied_pw_x10us: 1493,
