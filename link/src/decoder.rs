@@ -5,7 +5,7 @@ use crate::board_to_host::{BoardInfo, Nack, Reading};
 use crate::cobs;
 use crate::crc::crc32c;
 use crate::error::DecodeError;
-use crate::frame::{ENVELOPE_LEN, Frame, Kind, MAX_ENCODED_LEN, MAX_RAW_LEN};
+use crate::frame::{ENVELOPE_LEN, Frame, Kind, MAX_ENCODED_LEN};
 use crate::host_to_board::{Drive, Hello};
 
 /// Decodes one frame from its COBS bytes (everything between two delimiters, neither included).
@@ -20,6 +20,7 @@ pub fn decode(encoded: &[u8]) -> Result<Frame, DecodeError> {
             max: MAX_ENCODED_LEN,
         });
     }
+    // COBS decoding always shortens, so the encoded bound holds any decoded frame.
     let mut raw = [0u8; MAX_ENCODED_LEN];
     let len = cobs::decode(encoded, &mut raw)?;
     let raw = &raw[..len];
@@ -35,7 +36,7 @@ pub fn decode(encoded: &[u8]) -> Result<Frame, DecodeError> {
     let kind_byte = covered[0];
     let body = &covered[1..];
     let kind = Kind::from_u8(kind_byte).ok_or(DecodeError::UnknownKind { kind: kind_byte })?;
-    if body.len() != kind.body_len() || len > MAX_RAW_LEN {
+    if body.len() != kind.body_len() {
         return Err(DecodeError::WrongLength {
             kind: kind_byte,
             expected: kind.body_len(),
