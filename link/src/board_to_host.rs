@@ -137,8 +137,9 @@ impl FaultFlags {
     pub const RX_OVERFLOW: Self = Self(1 << 3);
     /// Latched: a Drive with STOP was accepted (the host shut down).
     pub const SHUTDOWN: Self = Self(1 << 4);
-    /// The board restarted after its independent hardware watchdog fired (silicon only); set in
-    /// every Reading until the next Hello.
+    /// The board restarted after its independent hardware watchdog fired (silicon only): set in
+    /// every Reading of the first session after that restart, so the host that reconnects learns
+    /// why the previous session went silent.
     pub const WATCHDOG_RESET: Self = Self(1 << 5);
     /// Every defined bit.
     pub const ALL: Self = Self(
