@@ -211,6 +211,29 @@ mod tests {
         assert_eq!(j["x_avg"][3].as_f64(), Some(1e-300));
     }
 
+    /// `dump` prints these lines for other programs: read back, every float has its bits
+    /// (needs serde_json's `float_roundtrip`; without it 2.335842877816245 comes back an ulp off).
+    #[test]
+    fn dumped_text_reads_back_bit_for_bit() {
+        let hard = [2.335842877816245, 5e-324, 0.1 + 0.2, 1.7976931348623157e308];
+        let e = Estimate {
+            tau_pf_nm: 2.3358428778162446,
+            x_avg: hard,
+            ..Estimate::default()
+        };
+        let text = to_json(&fields::<Estimate>(), &e).to_string();
+        let back: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let bits = |v: &serde_json::Value| v.as_f64().map(f64::to_bits);
+        assert_eq!(
+            bits(&back["tau_pf_nm"]),
+            Some(e.tau_pf_nm.to_bits()),
+            "{text}"
+        );
+        for (i, x) in hard.iter().enumerate() {
+            assert_eq!(bits(&back["x_avg"][i]), Some(x.to_bits()), "{text}");
+        }
+    }
+
     #[test]
     fn first_difference_names_the_element_and_sees_sign_and_nan() {
         let f = fields::<Estimate>();

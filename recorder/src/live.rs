@@ -7,6 +7,7 @@ use std::path::Path;
 
 use tracing::{info, warn};
 
+use fes_recorder::calibration_json;
 use fes_recorder::hops::HopHistograms;
 use fes_recorder::recording::{Channel, Recording};
 use fes_shared::clock::{NS_PER_MS, monotonic_ns, sleep_until, wall_offset_ns};
@@ -93,16 +94,10 @@ impl Topics {
             rec.attach(&name, "text/plain", text.as_bytes(), now_ns)?;
         }
         if let Some(c) = &self.last_calibration {
-            let [a, b, c_, d] = c.x;
-            let json = serde_json::json!({
-                "a_nm": a, "b_per_us": b, "c_nm": c_, "d_us": d,
-                "rmse_nm": c.rmse_nm, "spearman_r": c.spearman_r, "n_points": c.n_points,
-                "first_seq": c.first_seq, "last_seq": c.last_seq, "effective_seq": c.seq,
-            });
             rec.attach(
-                "calibration.json",
+                calibration_json::NAME,
                 "application/json",
-                serde_json::to_string_pretty(&json)?.as_bytes(),
+                calibration_json::to_json(c)?.as_bytes(),
                 now_ns,
             )?;
         }
