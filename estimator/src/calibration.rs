@@ -6,7 +6,9 @@
 //! short interruption (an interlock trip, a missed command) from counting as the end of a
 //! stimulation. Samples the interlock disturbed (a trip, a forced rest) and the half second after
 //! them are left out: after a trip the pulse width ramps back faster than the muscle follows, and
-//! those points would drag the fit down.
+//! those points would drag the fit down. A sample with a non-finite pulse width or torque is
+//! skipped whole and counted (see [`crate::input`]): it neither adds a point nor counts as rest
+//! or stimulation, so a NaN cannot end a stimulation early.
 
 use fes_shared::messages::Calibration;
 
@@ -62,6 +64,8 @@ pub struct Calibrator {
     points: Vec<Point>,
     first_seq: Option<u64>,
     last_seq: u64,
+    /// Samples skipped for a non-finite input.
+    skipped: u64,
 }
 
 impl Calibrator {
@@ -79,6 +83,7 @@ impl Calibrator {
             points: Vec::with_capacity(capacity),
             first_seq: None,
             last_seq: 0,
+            skipped: 0,
         }
     }
 
@@ -97,17 +102,28 @@ impl Calibrator {
         self.completed
     }
 
+    /// Samples skipped so far because their pulse width or torque was not finite.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
     /// Feeds one sample; `disturbed` if the interlock overrode the controller at it. Returns the
     /// cycle once its last stimulation has ended, then starts over (so a failed fit can be retried
     /// on the next cycle).
     pub fn step(&mut self, seq: u64, pw_us: f64, z_nm: f64, disturbed: bool) -> Option<CycleData> {
-        let on = pw_us > 0.0;
         if disturbed {
+            // Whatever its values, the interlock acted here: the holdoff starts anyway.
             self.holdoff_ticks = HOLDOFF_TICKS;
-        } else {
+        }
+        if !crate::input::usable(pw_us, z_nm) {
+            self.skipped += 1;
+            return None;
+        }
+        if !disturbed {
             self.holdoff_ticks = self.holdoff_ticks.saturating_sub(1);
         }
-        if on && self.holdoff_ticks == 0 && z_nm.is_finite() && pw_us.is_finite() {
+        let on = pw_us > 0.0;
+        if on && self.holdoff_ticks == 0 {
             self.first_seq.get_or_insert(seq);
             self.last_seq = seq;
             self.points.push(Point {
@@ -170,6 +186,49 @@ mod tests {
         assert_eq!((data.first_seq, data.last_seq), (10, 36));
         assert!(data.points.iter().all(|p| p.pw_us > 0.0));
         assert_eq!(c.completed(), 0);
+    }
+
+    /// NaN and infinities in torque and pulse width are skipped and counted: the cycle is the
+    /// one of a run without them (a NaN pulse width used to count as rest, +inf as stimulation).
+    #[test]
+    fn non_finite_inputs_are_skipped_and_change_nothing() {
+        let bad = [
+            (f64::NAN, 1.0),
+            (150.0, f64::NAN),
+            (f64::INFINITY, 1.0),
+            (-f64::INFINITY, 0.0),
+            (0.0, f64::INFINITY),
+        ];
+        let (mut clean, mut dirty) = (Calibrator::new(2, 3, 100), Calibrator::new(2, 3, 100));
+        // Rest, stimulation, a rest of 2 (not an end), stimulation, rest, stimulation, rest.
+        let pws = [0.0; 5]
+            .into_iter()
+            .chain([150.0; 6])
+            .chain([0.0; 2])
+            .chain([180.0; 6])
+            .chain([0.0; 5])
+            .chain([200.0; 6])
+            .chain([0.0; 5]);
+        let (mut a, mut b) = (None, None);
+        for (k, pw) in pws.enumerate() {
+            if k % 4 == 1 {
+                for (bpw, bz) in bad {
+                    assert_eq!(dirty.step(k as u64, bpw, bz, false), None);
+                }
+            }
+            a = a.or(clean.step(k as u64, pw, pw / 100.0, false));
+            b = b.or(dirty.step(k as u64, pw, pw / 100.0, false));
+            assert_eq!(clean.completed(), dirty.completed(), "tick {k}");
+        }
+        let (a, b) = (a.expect("a cycle"), b.expect("a cycle"));
+        assert_eq!(a, b);
+        assert_eq!(a.points.len(), 18);
+        assert!(
+            b.points
+                .iter()
+                .all(|p| p.pw_us.is_finite() && p.tau_nm.is_finite())
+        );
+        assert_eq!(dirty.skipped(), 9 * bad.len() as u64);
     }
 
     #[test]

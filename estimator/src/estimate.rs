@@ -3,6 +3,9 @@
 //! Until calibration the fields are NaN and flagged; afterwards the configured kind answers: the
 //! paper's particle filter, the Kalman filter over a and c, or the static calibrated eq. 1 (the
 //! baseline).
+//!
+//! A sample with a non-finite pulse width or torque changes no estimator (see [`crate::input`]);
+//! its estimate is NaN, flagged `INVALID | INPUT_SKIPPED`, so the controller gives no FES for it.
 
 use fes_shared::config::Estimator as EstimatorConfig;
 use fes_shared::messages::{Estimate, Sample, estimate_flags};
@@ -34,7 +37,7 @@ impl Model {
     /// The estimator `cfg.kind` starting from the calibration `x`.
     pub fn new(cfg: &EstimatorConfig, x: Params, session_seed: u64) -> Self {
         match cfg.kind.as_str() {
-            "static" => Self::Static(StaticModel { x }),
+            "static" => Self::Static(StaticModel::new(x)),
             "kalman" => Self::Kalman(KalmanModel::new(&cfg.kalman, x)),
             _ => Self::Paper(Box::new(ParticleFilter::new(
                 PfSettings::from_config(&cfg.pf),
@@ -44,12 +47,23 @@ impl Model {
         }
     }
 
+    /// Samples this estimator skipped because their pulse width or torque was not finite.
+    pub fn skipped(&self) -> u64 {
+        match self {
+            Self::Static(m) => m.skipped,
+            Self::Paper(pf) => pf.skipped(),
+            Self::Kalman(kf) => kf.skipped(),
+        }
+    }
+
     /// Estimate for one sample.
     pub fn estimate(&mut self, sample: &Sample) -> Estimate {
         match self {
             Self::Static(m) => m.estimate(sample),
             Self::Kalman(kf) => {
-                let e = kf.step(sample.pw_us, sample.z_nm);
+                let Some(e) = kf.step(sample.pw_us, sample.z_nm) else {
+                    return skipped(sample, KIND_KALMAN);
+                };
                 let torques = Torques {
                     tau_pf_nm: e.tau_post_nm,
                     x_pf: e.x,
@@ -60,7 +74,9 @@ impl Model {
                 estimate(sample, torques, 0, KIND_KALMAN)
             }
             Self::Paper(pf) => {
-                let e = pf.step(sample.pw_us, sample.z_nm);
+                let Some(e) = pf.step(sample.pw_us, sample.z_nm) else {
+                    return skipped(sample, KIND_PAPER);
+                };
                 let torques = Torques {
                     tau_pf_nm: e.tau_pf_nm,
                     x_pf: e.x_pf,
@@ -107,28 +123,44 @@ fn estimate(sample: &Sample, t: Torques, flags: u32, kind: u32) -> Estimate {
     }
 }
 
+const UNKNOWN: Torques = Torques {
+    tau_pf_nm: f64::NAN,
+    x_pf: [f64::NAN; 4],
+    x_avg: [f64::NAN; 4],
+    tau_model_nm: f64::NAN,
+    ess: f64::NAN,
+};
+
 /// The estimate before calibration: nothing is known.
 pub fn uncalibrated(sample: &Sample) -> Estimate {
-    let nan = Torques {
-        tau_pf_nm: f64::NAN,
-        x_pf: [f64::NAN; 4],
-        x_avg: [f64::NAN; 4],
-        tau_model_nm: f64::NAN,
-        ess: f64::NAN,
-    };
-    estimate(sample, nan, estimate_flags::UNCALIBRATED, KIND_STATIC)
+    estimate(sample, UNKNOWN, estimate_flags::UNCALIBRATED, KIND_STATIC)
+}
+
+/// The estimate of a sample the estimator skipped (a non-finite input): nothing to say about it.
+fn skipped(sample: &Sample, kind: u32) -> Estimate {
+    estimate(sample, UNKNOWN, estimate_flags::INPUT_SKIPPED, kind)
 }
 
 /// The calibrated model of eq. 1, unchanged over the session.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StaticModel {
     pub x: Params,
+    /// Samples skipped for a non-finite input.
+    pub skipped: u64,
 }
 
 impl StaticModel {
+    pub fn new(x: Params) -> Self {
+        Self { x, skipped: 0 }
+    }
+
     /// Without a filter, `tau_pf` equals the model torque, so the controller's error correction
     /// (`tau_pf - tau_model`) is zero rather than undefined.
-    pub fn estimate(&self, sample: &Sample) -> Estimate {
+    pub fn estimate(&mut self, sample: &Sample) -> Estimate {
+        if !crate::input::usable(sample.pw_us, sample.z_nm) {
+            self.skipped += 1;
+            return skipped(sample, KIND_STATIC);
+        }
         let tau = model::torque(&self.x, sample.pw_us);
         let t = Torques {
             tau_pf_nm: tau,
@@ -144,12 +176,11 @@ impl StaticModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fes_shared::messages::Message;
 
     #[test]
     fn static_estimate_is_eq1_at_the_sample_pulse_width() {
-        let m = StaticModel {
-            x: [3.0, 0.03, 0.0, 220.0],
-        };
+        let mut m = StaticModel::new([3.0, 0.03, 0.0, 220.0]);
         let s = Sample {
             seq: 5,
             t_sample_ns: 77,
@@ -162,5 +193,66 @@ mod tests {
         assert_eq!(e.tau_pf_nm, e.tau_model_nm);
         assert_eq!(e.flags & estimate_flags::INVALID, 0);
         assert!(uncalibrated(&s).flags & estimate_flags::UNCALIBRATED != 0);
+    }
+
+    /// Every kind, fed NaN and infinities in torque and in pulse width between valid samples:
+    /// each bad one gets an invalid, flagged estimate and is counted; every other estimate is
+    /// finite and equals that of a run without the bad samples.
+    #[test]
+    fn every_kind_skips_non_finite_inputs_and_counts_them() {
+        let x0 = [3.0, 0.03, 0.1, 220.0];
+        let bad = [
+            (f64::NAN, 1.0),
+            (200.0, f64::NAN),
+            (f64::INFINITY, 1.0),
+            (200.0, -f64::INFINITY),
+        ];
+        for kind in ["paper", "kalman", "static"] {
+            let mut cfg = EstimatorConfig::default();
+            cfg.kind = kind.into();
+            let (mut clean, mut dirty) = (Model::new(&cfg, x0, 3), Model::new(&cfg, x0, 3));
+            for seq in 0..800u64 {
+                let k = seq;
+                let pw = if k % 200 < 120 {
+                    100.0 + k as f64 % 200.0
+                } else {
+                    0.0
+                };
+                let z = model::torque(&[2.5, 0.03, 0.1, 220.0], pw) + 0.05 * ((k % 7) as f64 - 3.0);
+                if k % 100 == 3 {
+                    for (pw_us, z_nm) in bad {
+                        let e = dirty.estimate(&Sample {
+                            seq,
+                            pw_us,
+                            z_nm,
+                            ..Sample::default()
+                        });
+                        let want = estimate_flags::INVALID | estimate_flags::INPUT_SKIPPED;
+                        assert_eq!(e.flags & want, want, "{kind}");
+                        assert_eq!(e.seq, seq);
+                    }
+                }
+                let s = Sample {
+                    seq,
+                    pw_us: pw,
+                    z_nm: z,
+                    ..Sample::default()
+                };
+                let (a, b) = (clean.estimate(&s), dirty.estimate(&s));
+                assert_eq!(
+                    b.flags & estimate_flags::INVALID,
+                    0,
+                    "{kind} tick {k}: {b:?}"
+                );
+                assert!(
+                    b.tau_pf_nm.is_finite() && b.x_avg.iter().all(|v| v.is_finite()),
+                    "{kind} tick {k}: {b:?}"
+                );
+                // Bytes, not ==: NaN fields (ess without a filter) must match too.
+                assert_eq!(a.as_bytes(), b.as_bytes(), "{kind} tick {k}");
+            }
+            assert_eq!(dirty.skipped(), 8 * bad.len() as u64, "{kind}");
+            assert_eq!(clean.skipped(), 0);
+        }
     }
 }

@@ -7,6 +7,10 @@
 //! rest: parameters diffuse everywhere but are corrected only where the data carries information
 //! about them. Exact, two-by-two, no random draws (Zhang et al. 2011 use a forgetting-factor
 //! Kalman filter in the same spirit).
+//!
+//! A sample with a non-finite pulse width or torque is skipped whole and counted (see
+//! [`crate::input`]): not even the covariance grows, so the estimates after it are those of a
+//! run without it.
 
 use fes_shared::config::Kalman as KalmanConfig;
 use fes_shared::model::{self, Params};
@@ -31,6 +35,8 @@ pub struct KalmanModel {
     p: [[f64; 2]; 2],
     q: [f64; 2],
     r: f64,
+    /// Samples skipped for a non-finite input.
+    skipped: u64,
 }
 
 impl KalmanModel {
@@ -46,6 +52,7 @@ impl KalmanModel {
             ],
             q: [cfg.process_sd[0].powi(2), cfg.process_sd[1].powi(2)],
             r: cfg.measurement_sd_nm.powi(2),
+            skipped: 0,
         }
     }
 
@@ -53,7 +60,18 @@ impl KalmanModel {
         [self.theta[0], self.b, self.theta[1], self.d]
     }
 
-    pub fn step(&mut self, pw_us: f64, z_nm: f64) -> KalmanEstimate {
+    /// Samples skipped so far because their pulse width or torque was not finite.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// One sample: pulse width `pw_us` applied, torque `z_nm` measured. None, and no change to
+    /// the filter, if either is not finite.
+    pub fn step(&mut self, pw_us: f64, z_nm: f64) -> Option<KalmanEstimate> {
+        if !crate::input::usable(pw_us, z_nm) {
+            self.skipped += 1;
+            return None;
+        }
         self.p[0][0] += self.q[0];
         self.p[1][1] += self.q[1];
         let tau_model_nm = model::torque(&self.params(), pw_us);
@@ -81,11 +99,11 @@ impl KalmanModel {
             self.p[1][0] = off;
         }
         let x = self.params();
-        KalmanEstimate {
+        Some(KalmanEstimate {
             tau_model_nm,
             tau_post_nm: model::torque(&x, pw_us),
             x,
-        }
+        })
     }
 }
 
@@ -100,7 +118,7 @@ mod tests {
         let mut kf = KalmanModel::new(&cfg, x0);
         // Rest only: a must not move (nothing about it is observed).
         for _ in 0..1000 {
-            kf.step(0.0, 0.0);
+            kf.step(0.0, 0.0).unwrap();
         }
         assert!(
             (kf.params()[0] - 3.0).abs() < 0.05,
@@ -111,8 +129,42 @@ mod tests {
         let weak = [1.8, 0.035, 0.0, 200.0];
         for k in 0..3000 {
             let pw = if k % 400 < 300 { 250.0 } else { 0.0 };
-            kf.step(pw, model::torque(&weak, pw));
+            kf.step(pw, model::torque(&weak, pw)).unwrap();
         }
         assert!((kf.params()[0] - 1.8).abs() < 0.1, "a = {}", kf.params()[0]);
+    }
+
+    /// NaN and infinities in torque and in pulse width: skipped and counted; the covariance does
+    /// not grow over them, so what follows equals a run without them, bit for bit.
+    #[test]
+    fn non_finite_inputs_are_skipped_and_change_nothing() {
+        let cfg = KalmanConfig::default();
+        let x0 = [3.0, 0.035, 0.0, 200.0];
+        let (mut clean, mut dirty) = (KalmanModel::new(&cfg, x0), KalmanModel::new(&cfg, x0));
+        let weak = [2.0, 0.035, 0.1, 200.0];
+        let bad = [
+            (f64::NAN, 1.0),
+            (250.0, f64::NAN),
+            (f64::INFINITY, 1.0),
+            (250.0, -f64::INFINITY),
+        ];
+        for k in 0..2000 {
+            if k % 300 == 7 {
+                for (pw, z) in bad {
+                    assert_eq!(dirty.step(pw, z), None, "pw {pw} z {z}");
+                }
+            }
+            let pw = if k % 400 < 300 { 250.0 } else { 0.0 };
+            let z = model::torque(&weak, pw);
+            let (a, b) = (clean.step(pw, z).unwrap(), dirty.step(pw, z).unwrap());
+            assert!(b.x.iter().all(|v| v.is_finite()), "tick {k}: {b:?}");
+            assert_eq!(a, b, "tick {k}");
+        }
+        assert_eq!(clean, {
+            let mut d = dirty.clone();
+            d.skipped = 0;
+            d
+        });
+        assert_eq!(dirty.skipped(), 7 * bad.len() as u64);
     }
 }

@@ -6,6 +6,7 @@
 pub mod calibration;
 pub mod estimate;
 pub mod fit;
+pub mod input;
 pub mod kalman;
 pub mod offline;
 pub mod particle_filter;

@@ -9,6 +9,7 @@ use tracing::{info, warn};
 use fes_estimator::calibration::{Calibrator, CycleData, FIT_DELAY_TICKS, disturbed};
 use fes_estimator::estimate::{Model, uncalibrated};
 use fes_estimator::fit::{Fit, FitError, fit_logistic};
+use fes_estimator::input::usable;
 use fes_shared::clock::monotonic_ns;
 use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, Pub};
@@ -141,6 +142,17 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
                 model = apply_fit(cfg, done, &sample, &calibrations)?;
             }
 
+            if !usable(sample.pw_us, sample.z_nm) {
+                // Every estimator skips it (and the estimate says so); count it once here, in
+                // whichever phase it came.
+                counters.skipped_inputs += 1;
+                if counters.skipped_inputs == 1 {
+                    warn!(
+                        "sample {} has pulse width {} us, torque {} N.m: skipped (the count is in the status)",
+                        sample.seq, sample.pw_us, sample.z_nm
+                    );
+                }
+            }
             let estimate = match &mut model {
                 Some(m) => m.estimate(&sample),
                 None => uncalibrated(&sample),
@@ -195,8 +207,8 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     }
 
     info!(
-        "{} estimates, {} samples missed",
-        counters.ticks, counters.dropped
+        "{} estimates, {} samples missed, {} skipped for a non-finite input",
+        counters.ticks, counters.dropped, counters.skipped_inputs
     );
     for line in latency.report() {
         info!("latency {line}");

@@ -15,6 +15,9 @@
 //! Layout: structure of arrays, allocated once; a step allocates nothing. Weights are kept as
 //! logarithms so that hundreds of small sensor likelihoods never underflow. Every draw comes from
 //! one seeded PCG generator: the same seed and inputs give the same estimates bit for bit.
+//!
+//! A sample with a non-finite pulse width or torque is skipped whole and counted (see
+//! [`crate::input`]): it would otherwise reset the weights or poison every h for good.
 
 use rand::{RngExt, SeedableRng};
 use rand_distr::{Distribution, StandardNormal};
@@ -120,6 +123,8 @@ pub struct ParticleFilter {
     history_len: usize,
     history_sum: Params,
     log_norm: f64,
+    /// Samples skipped for a non-finite input.
+    skipped: u64,
 }
 
 impl ParticleFilter {
@@ -152,6 +157,7 @@ impl ParticleFilter {
             history_len: 0,
             history_sum: [0.0; 4],
             log_norm,
+            skipped: 0,
             s,
         }
     }
@@ -172,8 +178,18 @@ impl ParticleFilter {
         log_pdf(&self.s, self.log_norm, u)
     }
 
-    /// One sample: pulse width `pw_us` applied, torque `z_nm` measured (eq. 6).
-    pub fn step(&mut self, pw_us: f64, z_nm: f64) -> PfEstimate {
+    /// Samples skipped so far because their pulse width or torque was not finite.
+    pub fn skipped(&self) -> u64 {
+        self.skipped
+    }
+
+    /// One sample: pulse width `pw_us` applied, torque `z_nm` measured (eq. 6). None, and no
+    /// change to the filter (not even a random draw), if either is not finite.
+    pub fn step(&mut self, pw_us: f64, z_nm: f64) -> Option<PfEstimate> {
+        if !crate::input::usable(pw_us, z_nm) {
+            self.skipped += 1;
+            return None;
+        }
         let n = self.h.len();
         let (alpha, sigma_h) = (self.s.alpha, self.s.sigma_h);
         // Eq. 4, one parameter at a time: tight loops over contiguous arrays. Without pulses
@@ -231,14 +247,14 @@ impl ParticleFilter {
         }
 
         let x_avg = self.push_average(x_pf);
-        PfEstimate {
+        Some(PfEstimate {
             tau_pf_nm: tau_pf,
             x_pf,
             x_avg,
             tau_model_nm: model::torque(&x_avg, pw_us),
             ess,
             resampled,
-        }
+        })
     }
 
     /// Systematic resampling: N evenly spaced pointers with one random offset into the cumulative
@@ -317,6 +333,7 @@ mod tests {
             .map(|k| {
                 let pw = pw_at(k);
                 pf.step(pw, model::torque(&truth(k), pw) + noise.sample(&mut rng))
+                    .unwrap()
             })
             .collect()
     }
@@ -370,7 +387,7 @@ mod tests {
         let mut pf = ParticleFilter::new(settings(), X0, 3);
         let mut resampled = false;
         for k in 0..500 {
-            let e = pf.step(pw_at(k), 2.0);
+            let e = pf.step(pw_at(k), 2.0).unwrap();
             if e.resampled {
                 resampled = true;
                 assert_eq!(pf.particles(), 50);
@@ -386,7 +403,7 @@ mod tests {
         let mut s = settings();
         s.moving_average = 3;
         let mut pf = ParticleFilter::new(s, X0, 1);
-        let xs: Vec<PfEstimate> = (0..5).map(|k| pf.step(pw_at(k), 0.0)).collect();
+        let xs: Vec<PfEstimate> = (0..5).map(|k| pf.step(pw_at(k), 0.0).unwrap()).collect();
         let mean = |r: std::ops::Range<usize>| {
             let n = r.len() as f64;
             let mut m = [0.0; 4];
@@ -402,6 +419,45 @@ mod tests {
             for (avg, mj) in xs[k].x_avg.iter().zip(m) {
                 assert!((avg - mj).abs() < 1e-9 * mj.abs().max(1.0));
             }
+        }
+    }
+
+    /// NaN and infinities in torque and in pulse width: each is skipped and counted, and the
+    /// estimates that follow equal those of a run that never saw them, bit for bit.
+    #[test]
+    fn non_finite_inputs_are_skipped_and_change_nothing() {
+        let bad = [
+            (f64::NAN, 1.0),
+            (200.0, f64::NAN),
+            (f64::INFINITY, 1.0),
+            (-f64::INFINITY, 1.0),
+            (200.0, f64::INFINITY),
+            (0.0, -f64::INFINITY),
+        ];
+        for pdf in [SensorPdf::Product, SensorPdf::Mixture] {
+            let mut s = settings();
+            s.pdf = pdf;
+            let mut clean = ParticleFilter::new(s.clone(), X0, 5);
+            let mut dirty = ParticleFilter::new(s, X0, 5);
+            let mut rng = Pcg64Mcg::seed_from_u64(11);
+            let noise = Normal::new(0.0, 0.1).unwrap();
+            for k in 0..1500 {
+                if k % 250 == 40 {
+                    for (pw, z) in bad {
+                        assert_eq!(dirty.step(pw, z), None, "{pdf:?} pw {pw} z {z}");
+                    }
+                }
+                let pw = pw_at(k);
+                let z = model::torque(&X0, pw) + noise.sample(&mut rng);
+                let (a, b) = (clean.step(pw, z).unwrap(), dirty.step(pw, z).unwrap());
+                assert!(
+                    b.tau_pf_nm.is_finite() && b.tau_model_nm.is_finite() && b.ess.is_finite(),
+                    "{pdf:?} tick {k}: {b:?}"
+                );
+                assert_eq!(a, b, "{pdf:?} tick {k}");
+            }
+            assert_eq!(dirty.skipped(), 6 * bad.len() as u64);
+            assert_eq!(clean.skipped(), 0);
         }
     }
 

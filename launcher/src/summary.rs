@@ -121,6 +121,13 @@ impl Summary {
                 "sample->estimate {}",
                 Percentiles::from_status(est, Hop::SampleToEstimate)
             );
+            if est.skipped_inputs > 0 {
+                let _ = writeln!(
+                    s,
+                    "skipped inputs   {} (samples with a non-finite pulse width or torque; no FES for them)",
+                    est.skipped_inputs
+                );
+            }
         }
         if let Some(ctl) = self.status(Process::Controller) {
             let _ = writeln!(

@@ -375,6 +375,13 @@ fn summary(log: &SessionLog, source: &Path, ticks: &[Tick<'_>], h: &HopHistogram
         let _ = writeln!(md, "| late wake-ups (machine) | {} |", s.late_wakeups);
         let _ = writeln!(md, "| interlock trips | {} |", s.interlock_trips);
     }
+    if let Some(s) = log.final_status(Process::Estimator) {
+        let _ = writeln!(
+            md,
+            "| samples skipped by the estimator (non-finite input) | {} |",
+            s.skipped_inputs
+        );
+    }
     let stim_s = log.samples.iter().filter(|s| s.pw_us > 0.0).count() as f64 * TICK_S;
     let _ = writeln!(md, "| stimulation time | {stim_s:.1} s |");
     let _ = writeln!(md, "| recording finished | {} |", log.finished);

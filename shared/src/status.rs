@@ -19,6 +19,8 @@ pub struct Counters {
     pub dropped: u64,
     pub late_wakeups: u64,
     pub interlock_trips: u64,
+    /// Samples the estimator skipped for a non-finite pulse width or torque.
+    pub skipped_inputs: u64,
 }
 
 #[derive(Debug)]
@@ -65,6 +67,7 @@ impl StatusReporter {
             dropped: c.dropped,
             late_wakeups: c.late_wakeups,
             interlock_trips: c.interlock_trips,
+            skipped_inputs: c.skipped_inputs,
             cpu_ns: crate::clock::process_cpu_ns(),
             process: self.process as u32,
             flags: flags | self.rt_flags,

@@ -146,15 +146,21 @@ fn one_run(
     let mut pf = (kind == Kind::Paper).then(|| ParticleFilter::new(settings.clone(), x0, seed));
     let mut kf = (kind == Kind::Kalman).then(|| KalmanModel::new(&opts.kalman, x0));
     for r in &trial.rows {
+        // A CSV's rows are finite (the reader refuses others); a recording whose sensor failed
+        // can hold non-finite ones: every kind skips them, and they add no error (the RMSE still
+        // divides by every row).
+        if !crate::input::usable(r.pw_us, r.z_nm) {
+            continue;
+        }
         let (tau_model, tau_pf) = match (&mut pf, &mut kf) {
-            (Some(pf), _) => {
-                let e = pf.step(r.pw_us, r.z_nm);
-                (e.tau_model_nm, e.tau_pf_nm)
-            }
-            (_, Some(kf)) => {
-                let e = kf.step(r.pw_us, r.z_nm);
-                (e.tau_model_nm, e.tau_post_nm)
-            }
+            (Some(pf), _) => match pf.step(r.pw_us, r.z_nm) {
+                Some(e) => (e.tau_model_nm, e.tau_pf_nm),
+                None => continue,
+            },
+            (_, Some(kf)) => match kf.step(r.pw_us, r.z_nm) {
+                Some(e) => (e.tau_model_nm, e.tau_post_nm),
+                None => continue,
+            },
             _ => {
                 let t = model::torque(&x0, r.pw_us);
                 (t, t)

@@ -13,6 +13,9 @@ pub mod estimate_flags {
     pub const STATIC_MODEL: u32 = 1 << 1;
     /// The estimate is not finite; the controller must not use it.
     pub const INVALID: u32 = 1 << 2;
+    /// The sample's pulse width or torque was not finite: the estimator skipped it (no state
+    /// changed) and counted it in `Status::skipped_inputs`; the fields are NaN (so `INVALID` too).
+    pub const INPUT_SKIPPED: u32 = 1 << 3;
 }
 
 /// The estimated FES torque for tick `seq` and the model parameters behind it.

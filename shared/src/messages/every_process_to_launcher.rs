@@ -55,10 +55,11 @@ impl Process {
 /// The `lat_*` arrays are indexed by [`crate::latency::Hop`]; a process fills the hops it
 /// measures and leaves the others at count 0.
 ///
-/// History: V1, first layout.
+/// History: V1, first layout. V2, `skipped_inputs` after `cpu_ns` (estimators skip non-finite
+/// inputs and count them).
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[repr(C)]
-#[type_name("fes::StatusV1")]
+#[type_name("fes::StatusV2")]
 pub struct Status {
     /// Last tick this process handled.
     pub seq: u64,
@@ -80,6 +81,9 @@ pub struct Status {
     pub interlock_trips: u64,
     /// CPU time the process has used since it started, user and system (ns).
     pub cpu_ns: u64,
+    /// Samples whose pulse width or torque was not finite, skipped by the estimator (estimator
+    /// only; 0 elsewhere).
+    pub skipped_inputs: u64,
     pub lat_count: [u64; HOPS],
     pub lat_p50_ns: [u64; HOPS],
     pub lat_p99_ns: [u64; HOPS],
@@ -106,6 +110,7 @@ uint64 dropped
 uint64 late_wakeups
 uint64 interlock_trips
 uint64 cpu_ns
+uint64 skipped_inputs
 uint64[5] lat_count
 uint64[5] lat_p50_ns
 uint64[5] lat_p99_ns
@@ -116,4 +121,4 @@ uint32 flags
 "
 );
 
-const _: () = assert!(core::mem::size_of::<Status>() == 288);
+const _: () = assert!(core::mem::size_of::<Status>() == 296);
