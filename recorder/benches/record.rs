@@ -21,6 +21,8 @@ fn record(c: &mut Criterion) {
     for compression in ["zstd", "none"] {
         group.bench_function(format!("{compression}, 3 messages per tick"), |b| {
             b.iter(|| {
+                // A recording is never overwritten: each iteration writes a new file.
+                let _ = std::fs::remove_file(&path);
                 let mut rec = Recording::create(&path, compression, 0).unwrap();
                 let mut samples = rec.add_channel::<Sample>().unwrap();
                 let mut estimates = rec.add_channel::<Estimate>().unwrap();

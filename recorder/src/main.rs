@@ -28,7 +28,8 @@ enum Cmd {
     Record {
         #[command(flatten)]
         common: CommonArgs,
-        /// The MCAP file to write (its directory must exist; an existing file is replaced).
+        /// The MCAP file to write (its directory must exist; an existing file is an error: a
+        /// recording is never overwritten).
         #[arg(long)]
         output: PathBuf,
     },
@@ -37,7 +38,7 @@ enum Cmd {
     Recover {
         /// The damaged or unfinished MCAP file.
         input: PathBuf,
-        /// Where to write the recovered file (must differ from the input).
+        /// Where to write the recovered file (must not exist).
         output: PathBuf,
     },
     /// Write the session's figures (PNG and SVG: calibration, torque, parameters, stimulation,

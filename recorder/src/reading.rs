@@ -4,18 +4,19 @@
 //! A recording is only read if it is one of ours and of this layout version: each `/fes/` channel
 //! must carry exactly the schema this build writes (name and text) and every payload exactly its
 //! size. A file from another tool or another version is an error that says which, never a
-//! misread.
+//! misread. Chunk CRCs are checked: a damaged chunk is an error that names it (index and byte
+//! offset), and nothing read before the damage is returned.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
 
 use fes_shared::messages::{
     Calibration, Command, Estimate, Message, Process, Sample, Status, status_flags,
 };
 
+use crate::chunk_check::{BadChunk, checked_records, first_bad_chunk};
 use crate::recording::{CDR_HEADER, topic_of};
 
 #[derive(Debug, thiserror::Error)]
@@ -35,6 +36,10 @@ pub enum ReadError {
         messages: u64,
         message: String,
     },
+    #[error(
+        "{path}: {chunk}; `fes-recorder recover` rewrites what comes before it into a new file"
+    )]
+    BadChunk { path: PathBuf, chunk: BadChunk },
     #[error("{path} has no /fes/ channels: it is not a recording of this system")]
     Foreign { path: PathBuf },
     #[error(
@@ -169,8 +174,23 @@ impl SessionLog {
         Self::from_bytes(path, &bytes)
     }
 
-    /// Decodes a recording already in memory; `path` only names it in errors.
+    /// Decodes a recording already in memory; `path` only names it in errors. Any failure is
+    /// first blamed on a damaged chunk if there is one: a flipped byte inside a chunk can surface
+    /// as a bad payload or an unknown channel before mcap reaches the chunk's CRC.
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, ReadError> {
+        Self::decode(path, bytes).map_err(|e| match e {
+            ReadError::Io { .. } | ReadError::NotMcap { .. } | ReadError::BadChunk { .. } => e,
+            _ => match first_bad_chunk(bytes) {
+                Some(chunk) => ReadError::BadChunk {
+                    path: path.into(),
+                    chunk,
+                },
+                None => e,
+            },
+        })
+    }
+
+    fn decode(path: &Path, bytes: &[u8]) -> Result<Self, ReadError> {
         let not_mcap = |message: String| ReadError::NotMcap {
             path: path.into(),
             message,
@@ -178,8 +198,7 @@ impl SessionLog {
         if !bytes.starts_with(mcap::MAGIC) {
             return Err(not_mcap("no MCAP magic at the start".into()));
         }
-        let records = ChunkFlattener::new_with_options(bytes, Options::IgnoreEndMagic.into())
-            .map_err(|e| not_mcap(e.to_string()))?;
+        let records = checked_records(bytes);
 
         let mut log = Self::default();
         let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
@@ -306,8 +325,13 @@ mod tests {
 
     /// A small finished recording of ours.
     fn ours(name: &str) -> Vec<u8> {
+        ours_compressed(name, "none")
+    }
+
+    fn ours_compressed(name: &str, compression: &str) -> Vec<u8> {
         let path = dir().join(name);
-        let mut rec = Recording::create(&path, "none", 0).unwrap();
+        let _ = std::fs::remove_file(&path);
+        let mut rec = Recording::create(&path, compression, 0).unwrap();
         let mut samples = rec.add_channel::<Sample>().unwrap();
         let mut estimates = rec.add_channel::<Estimate>().unwrap();
         for k in 0..50 {
@@ -433,6 +457,68 @@ mod tests {
                 ),
                 Err(e) => assert!(!e.to_string().is_empty()),
             }
+        }
+    }
+
+    /// A flipped byte anywhere in a chunk's (compressed or plain) records: an error that names
+    /// the chunk, never a log with a wrong value in it (a flip that changes nothing read, an
+    /// unused bit of a compressed frame's header, reads back the original log).
+    #[test]
+    fn a_flipped_byte_inside_a_chunk_is_an_error_naming_it() {
+        for compression in ["zstd", "lz4", "none"] {
+            let bytes = ours_compressed(&format!("crc-{compression}.mcap"), compression);
+            let good = SessionLog::from_bytes(Path::new("good.mcap"), &bytes).unwrap();
+            let as_bytes = |l: &SessionLog| {
+                let s = l.samples.iter().flat_map(|m| m.as_bytes().to_vec());
+                s.chain(l.estimates.iter().flat_map(|m| m.as_bytes().to_vec()))
+                    .collect::<Vec<u8>>()
+            };
+            let spans = crate::chunk_check::tests::chunk_spans(&bytes);
+            assert!(!spans.is_empty());
+            let (mut flips, mut errors) = (0, 0);
+            for (index, (offset, records)) in spans.iter().enumerate() {
+                for at in records.clone() {
+                    let mut damaged = bytes.clone();
+                    damaged[at] ^= 0x01;
+                    flips += 1;
+                    match SessionLog::from_bytes(Path::new("crc.mcap"), &damaged) {
+                        Err(ReadError::BadChunk { chunk, .. }) => {
+                            errors += 1;
+                            assert_eq!(
+                                (chunk.index, chunk.offset),
+                                (index as u64, *offset as u64),
+                                "{compression}: flip at {at}"
+                            )
+                        }
+                        Err(e) => panic!("{compression}: flip at {at}: {e}"),
+                        Ok(log) => assert_eq!(
+                            as_bytes(&log),
+                            as_bytes(&good),
+                            "{compression}: flip at {at} was read as wrong data"
+                        ),
+                    }
+                }
+            }
+            if compression == "none" {
+                assert_eq!(errors, flips, "every flip of a plain chunk is an error");
+            } else {
+                assert!(
+                    errors * 10 >= flips * 8,
+                    "{compression}: {errors} of {flips}"
+                );
+            }
+            // The message names the chunk and the way out.
+            let mut damaged = bytes.clone();
+            let (offset, records) = spans[0].clone();
+            damaged[(records.start + records.end) / 2] ^= 0xFF;
+            let text = match SessionLog::from_bytes(Path::new("crc.mcap"), &damaged) {
+                Err(e) => e.to_string(),
+                Ok(_) => panic!("{compression}: a flipped middle byte was read"),
+            };
+            assert!(
+                text.contains(&format!("chunk 0 at byte {offset}")) && text.contains("recover"),
+                "{text}"
+            );
         }
     }
 

@@ -4,10 +4,15 @@
 //! header `00 01 00 00` (little-endian CDR) are exactly what a ROS 2 CDR encoder would emit: the
 //! recorder never serialises field by field. The writer runs in no-seek mode, so a file cut off by
 //! a crash still ends on a record boundary that stream readers (and `recover`) can read up to.
+//!
+//! What survives what: a new file never replaces an existing one (`create_new`: a clock set back
+//! must not destroy an earlier session with the same name); every flush closes the open chunk
+//! and syncs the data to the disk (`fdatasync`), so a process crash or a power cut loses at most
+//! the last flush interval.
 
 use std::collections::BTreeMap;
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::fs::{File, OpenOptions};
+use std::io::{self, BufWriter, Write};
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 
@@ -25,6 +30,10 @@ pub fn topic_of<M: Message>() -> String {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
+    #[error(
+        "recording {path} already exists: refusing to overwrite an earlier session (was the clock set back?)"
+    )]
+    Exists { path: PathBuf },
     #[error("cannot create recording {path}")]
     Create {
         path: PathBuf,
@@ -35,6 +44,35 @@ pub enum RecordingError {
 }
 
 pub type Result<T> = std::result::Result<T, RecordingError>;
+
+/// Where a recording's bytes go: a file, or anything else that can make them durable.
+pub trait Durable: Write {
+    /// Makes everything written so far survive a power cut (`fdatasync` for a file).
+    fn sync_data(&mut self) -> io::Result<()>;
+}
+
+impl Durable for File {
+    fn sync_data(&mut self) -> io::Result<()> {
+        File::sync_data(self)
+    }
+}
+
+/// Syncs its sink at every flush. mcap's `Writer::flush` (the chunk close at each flush
+/// interval) and the end of its `finish` flush through the `BufWriter` down to here; when the
+/// `BufWriter` merely fills, it writes, and nothing is synced.
+#[derive(Debug)]
+struct SyncOnFlush<D>(D);
+
+impl<D: Durable> Write for SyncOnFlush<D> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        self.0.write(buf)
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.0.flush()?;
+        self.0.sync_data()
+    }
+}
 
 /// A typed channel of the recording; counts sequence gaps of its topic.
 #[derive(Debug)]
@@ -57,17 +95,17 @@ impl<M: Message> Channel<M> {
     }
 }
 
-type Sink = NoSeek<BufWriter<File>>;
+type Sink<D> = NoSeek<BufWriter<SyncOnFlush<D>>>;
 
-/// An MCAP file being written.
-pub struct Recording {
-    writer: mcap::Writer<Sink>,
+/// An MCAP file being written (or, for tests, any [`Durable`] sink).
+pub struct Recording<D: Durable = File> {
+    writer: mcap::Writer<Sink<D>>,
     path: PathBuf,
     buf: Vec<u8>,
     wall_offset_ns: i64,
 }
 
-impl std::fmt::Debug for Recording {
+impl<D: Durable> std::fmt::Debug for Recording<D> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Recording")
             .field("path", &self.path)
@@ -75,14 +113,39 @@ impl std::fmt::Debug for Recording {
     }
 }
 
-impl Recording {
-    /// Creates `path`; `compression` is `zstd`, `lz4` or `none`. `wall_offset_ns` turns monotonic
-    /// stamps into wall-clock log times.
+impl Recording<File> {
+    /// Creates `path`, which must not exist; `compression` is `zstd`, `lz4` or `none`.
+    /// `wall_offset_ns` turns monotonic stamps into wall-clock log times.
     pub fn create(path: &Path, compression: &str, wall_offset_ns: i64) -> Result<Self> {
-        let file = File::create(path).map_err(|source| RecordingError::Create {
-            path: path.into(),
-            source,
-        })?;
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|source| match source.kind() {
+                io::ErrorKind::AlreadyExists => RecordingError::Exists { path: path.into() },
+                _ => RecordingError::Create {
+                    path: path.into(),
+                    source,
+                },
+            })?;
+        // The file's directory entry must survive a power cut too.
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(|source| RecordingError::Create {
+                path: path.into(),
+                source,
+            })?;
+        Self::with_sink(file, path, compression, wall_offset_ns)
+    }
+}
+
+impl<D: Durable> Recording<D> {
+    /// A recording into `sink`; `name` only names it in messages. See [`Recording::create`].
+    pub fn with_sink(sink: D, name: &Path, compression: &str, wall_offset_ns: i64) -> Result<Self> {
         let compression = match compression {
             "zstd" => Some(mcap::Compression::Zstd),
             "lz4" => Some(mcap::Compression::Lz4),
@@ -94,10 +157,10 @@ impl Recording {
             .profile("ros2")
             .library(concat!("fes-recorder ", env!("CARGO_PKG_VERSION")))
             .disable_seeking(true)
-            .create(NoSeek::new(BufWriter::new(file)))?;
+            .create(NoSeek::new(BufWriter::new(SyncOnFlush(sink))))?;
         Ok(Self {
             writer,
-            path: path.into(),
+            path: name.into(),
             buf: Vec::with_capacity(512),
             wall_offset_ns,
         })
@@ -167,19 +230,21 @@ impl Recording {
         Ok(())
     }
 
-    /// Closes the open chunk and hands it to the OS: from here a crash cannot lose it.
+    /// Closes the open chunk and syncs it to the disk: from here neither a crash nor a power cut
+    /// can lose it.
     pub fn flush(&mut self) -> Result<()> {
         self.writer.flush()?;
         Ok(())
     }
 
-    /// Writes the summary and closes the file. Must be called: dropping the writer would finish
-    /// it too, but swallow any error.
+    /// Writes the summary, syncs and closes the file. Must be called: dropping the writer would
+    /// finish it too, but swallow any error.
     pub fn finish(mut self) -> Result<()> {
         self.writer.finish()?;
+        // mcap's finish ends with a flush (and so a sync); flush once more so that the last
+        // bytes are durable whatever mcap does inside.
         let mut inner = self.writer.into_inner().into_inner();
         inner.flush().map_err(mcap::McapError::from)?;
-        inner.get_ref().sync_all().map_err(mcap::McapError::from)?;
         Ok(())
     }
 }
@@ -245,5 +310,119 @@ mod tests {
             "a finished file is indexed"
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A second session with the same file name (a clock set back) must not destroy the first.
+    #[test]
+    fn an_existing_recording_is_never_overwritten() {
+        let dir = std::env::temp_dir().join(format!("fes-rec-exists-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("20260101-000000-fes.mcap");
+        let mut rec = Recording::create(&path, "zstd", 0).unwrap();
+        let mut ch = rec.add_channel::<Sample>().unwrap();
+        rec.write(&mut ch, &Sample::default()).unwrap();
+        rec.finish().unwrap();
+        let before = std::fs::read(&path).unwrap();
+
+        let err = Recording::create(&path, "zstd", 0).unwrap_err();
+        assert!(matches!(err, RecordingError::Exists { .. }), "{err}");
+        let text = err.to_string();
+        assert!(
+            text.contains(&path.display().to_string()) && text.contains("already exists"),
+            "{text}"
+        );
+        assert_eq!(
+            std::fs::read(&path).unwrap(),
+            before,
+            "the first session is intact"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A sink that remembers how much of what it got was synced, and how often.
+    #[derive(Debug, Clone, Default)]
+    struct Probe(std::rc::Rc<std::cell::RefCell<ProbeState>>);
+
+    #[derive(Debug, Default)]
+    struct ProbeState {
+        bytes: Vec<u8>,
+        syncs: usize,
+        synced_len: usize,
+    }
+
+    impl Write for Probe {
+        fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+            self.0.borrow_mut().bytes.extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> io::Result<()> {
+            Ok(())
+        }
+    }
+
+    impl Durable for Probe {
+        fn sync_data(&mut self) -> io::Result<()> {
+            let mut st = self.0.borrow_mut();
+            st.syncs += 1;
+            st.synced_len = st.bytes.len();
+            Ok(())
+        }
+    }
+
+    /// Samples a stream reader finds in `bytes` (a file cut anywhere).
+    fn readable_samples(bytes: &[u8]) -> Vec<u64> {
+        let mut seqs = vec![];
+        for m in
+            mcap::MessageStream::new_with_options(bytes, mcap::read::Options::IgnoreEndMagic.into())
+                .unwrap()
+        {
+            let Ok(m) = m else { break };
+            seqs.push(Sample::from_bytes(&m.data[4..]).unwrap().seq);
+        }
+        seqs
+    }
+
+    /// Every flush syncs, and what it synced holds every message written before it: a power cut
+    /// after a flush loses nothing before it. Writing alone never syncs (the recorder must not
+    /// stall on the disk between flushes).
+    #[test]
+    fn every_flush_syncs_what_was_written_before_it() {
+        let probe = Probe::default();
+        let mut rec = Recording::with_sink(probe.clone(), Path::new("probe"), "zstd", 0).unwrap();
+        let mut ch = rec.add_channel::<Sample>().unwrap();
+        let mut seq = 0;
+        for flush in 1..=3 {
+            let syncs_before = probe.0.borrow().syncs;
+            for _ in 0..200 {
+                let s = Sample {
+                    seq,
+                    ..Sample::default()
+                };
+                rec.write(&mut ch, &s).unwrap();
+                seq += 1;
+            }
+            assert_eq!(probe.0.borrow().syncs, syncs_before, "a write synced");
+            rec.flush().unwrap();
+            let st = probe.0.borrow();
+            assert_eq!(
+                st.syncs,
+                syncs_before + 1,
+                "flush {flush} did not sync once"
+            );
+            assert_eq!(
+                st.synced_len,
+                st.bytes.len(),
+                "flush {flush} left bytes unsynced"
+            );
+            assert_eq!(
+                readable_samples(&st.bytes[..st.synced_len]),
+                (0..seq).collect::<Vec<_>>(),
+                "what flush {flush} synced"
+            );
+        }
+        rec.finish().unwrap();
+        let st = probe.0.borrow();
+        assert_eq!(st.synced_len, st.bytes.len(), "finish left bytes unsynced");
+        assert!(mcap::Summary::read(&st.bytes).unwrap().is_some());
     }
 }

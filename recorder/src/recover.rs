@@ -4,14 +4,18 @@
 //! with whole records up to the last flush, possibly followed by a partial one. Everything that
 //! reads cleanly is copied in order (schemas, channels, messages, metadata, attachments) into a
 //! new file that is finished properly; the first unreadable record ends the copy and is reported.
+//! Chunk CRCs are checked before anything is copied: the copy ends before the first damaged chunk
+//! (named by index and byte offset), so a flipped byte never becomes a wrong value in the output.
+//! The output must not exist: recovering never overwrites a recording.
 
 use std::borrow::Cow;
-use std::fs::File;
-use std::io::BufWriter;
+use std::fs::OpenOptions;
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
-use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
+
+use crate::chunk_check::{checked_records, first_bad_chunk};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecoverError {
@@ -22,6 +26,8 @@ pub enum RecoverError {
     },
     #[error("{path} is not an MCAP file: {message}")]
     NotMcap { path: PathBuf, message: String },
+    #[error("{path} already exists: recover never overwrites a file; name another output")]
+    OutputExists { path: PathBuf },
     #[error("cannot write {path}")]
     Write {
         path: PathBuf,
@@ -83,12 +89,23 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
     if !buf.starts_with(mcap::MAGIC) {
         return Err(not_mcap("no MCAP magic at the start".into()));
     }
-    let records = ChunkFlattener::new_with_options(&buf, Options::IgnoreEndMagic.into())
-        .map_err(|e| not_mcap(e.to_string()))?;
-    let file = File::create(output).map_err(|source| RecoverError::Write {
-        path: output.into(),
-        source,
-    })?;
+    // Everything before the first damaged chunk, and nothing of it or after it.
+    let bad = first_bad_chunk(&buf);
+    let readable = bad.as_ref().map_or(&buf[..], |b| &buf[..b.offset as usize]);
+    let records = checked_records(readable);
+    let file = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(output)
+        .map_err(|source| match source.kind() {
+            std::io::ErrorKind::AlreadyExists => RecoverError::OutputExists {
+                path: output.into(),
+            },
+            _ => RecoverError::Write {
+                path: output.into(),
+                source,
+            },
+        })?;
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .profile("ros2")
@@ -142,7 +159,18 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
         }
     }
     w.finish()?;
-    if !report.complete {
+    let mut out = w.into_inner();
+    out.flush()
+        .and_then(|()| out.get_ref().sync_all())
+        .map_err(|source| RecoverError::Write {
+            path: output.into(),
+            source,
+        })?;
+    if let Some(b) = bad {
+        report.complete = false;
+        report.damage = Some(b.to_string());
+        report.lost_bytes = buf.len() as u64 - b.offset;
+    } else if !report.complete {
         // What the reader could not use: everything after the last whole record it returned is
         // not knowable exactly from the flattener, so count what a stream reader skips.
         report.lost_bytes = lost_tail(&buf);
@@ -235,6 +263,62 @@ mod tests {
             samples.iter().map(|s| s.seq).collect::<Vec<_>>(),
             (0..100).collect::<Vec<_>>()
         );
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    /// A flipped byte inside the second of three chunks: the first comes back, nothing of the
+    /// damaged one (no wrong value), and the report names it.
+    #[test]
+    fn recovery_stops_before_a_damaged_chunk_and_names_it() {
+        let d = dir("crc");
+        let input = d.join("in.mcap");
+        let mut rec = Recording::create(&input, "zstd", 0).unwrap();
+        let mut ch = rec.add_channel::<Sample>().unwrap();
+        for k in 0..30 {
+            let s = Sample {
+                seq: k,
+                z_nm: 0.5 * k as f64,
+                ..Sample::default()
+            };
+            rec.write(&mut ch, &s).unwrap();
+            if k % 10 == 9 {
+                rec.flush().unwrap();
+            }
+        }
+        std::mem::forget(rec);
+        let good = std::fs::read(&input).unwrap();
+        let spans = crate::chunk_check::tests::chunk_spans(&good);
+        let (offset, records) = spans[1].clone();
+        for at in [
+            records.start,
+            (records.start + records.end) / 2,
+            records.end - 1,
+        ] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x04;
+            let damaged = d.join(format!("bad-{at}.mcap"));
+            std::fs::write(&damaged, &bad).unwrap();
+            let out = d.join(format!("out-{at}.mcap"));
+            let report = recover(&damaged, &out).unwrap();
+            let damage = report.damage.clone().unwrap_or_default();
+            assert!(
+                damage.contains(&format!("chunk 1 at byte {offset}")),
+                "flip at {at}: {report}"
+            );
+            assert_eq!(report.lost_bytes, (bad.len() - offset) as u64);
+            let samples = read_samples(&out);
+            assert_eq!(report.messages, samples.len() as u64);
+            assert_eq!(
+                samples.iter().map(|s| (s.seq, s.z_nm)).collect::<Vec<_>>(),
+                (0..10).map(|k| (k, 0.5 * k as f64)).collect::<Vec<_>>(),
+                "flip at {at}"
+            );
+        }
+
+        // The output is never overwritten.
+        let out = d.join(format!("out-{}.mcap", records.start));
+        let err = recover(&input, &out).unwrap_err();
+        assert!(matches!(err, RecoverError::OutputExists { .. }), "{err}");
         std::fs::remove_dir_all(&d).unwrap();
     }
 
