@@ -3,7 +3,9 @@
 //!
 //! Every service of a topic is opened with the same settings from here, so that whichever process
 //! comes first creates it and the others can open it. Each namespace gets its own iceoryx2 file
-//! prefix (`fes_<ns>_`), so sessions and tests never see each other's services or shared memory.
+//! prefix (`fes_<ns>_`), so sessions and tests never see each other's services or shared memory;
+//! every file iceoryx2 can put in a directory goes under the user's private root
+//! ([`crate::ipc_root`]), never the shared `/tmp/iceoryx2`.
 
 use std::time::Duration;
 
@@ -57,9 +59,18 @@ pub fn file_prefix(namespace: &str) -> String {
     format!("fes_{namespace}_")
 }
 
-/// iceoryx2 settings of a namespace: its own file prefix, everything else default.
+/// iceoryx2 settings of a namespace: the user's private root ([`crate::ipc_root`], created or
+/// checked here, so that no process starts on a root another user could reach), its own file
+/// prefix, everything else default.
 pub fn iceoryx_config(namespace: &str) -> Result<IoxConfig, IpcError> {
+    let root = crate::ipc_root::default_root();
+    crate::ipc_root::ensure_private(&root).map_err(err("private IPC root"))?;
     let mut cfg = IoxConfig::default();
+    let mut root_text = root.to_string_lossy().into_owned();
+    root_text.push('/');
+    cfg.global.set_root_path(
+        &Path::new(root_text.as_bytes()).map_err(err(format!("IPC root {root_text}")))?,
+    );
     cfg.global.prefix =
         FileName::new(file_prefix(namespace).as_bytes()).map_err(err("file prefix"))?;
     Ok(cfg)

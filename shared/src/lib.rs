@@ -10,6 +10,7 @@ pub mod cli;
 pub mod clock;
 pub mod config;
 pub mod ipc;
+pub mod ipc_root;
 pub mod latency;
 pub mod logging;
 pub mod messages;

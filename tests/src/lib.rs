@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 pub use fes_recorder::reading::SessionLog;
 use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::ipc::file_prefix;
+use fes_shared::ipc_root::default_root;
 use fes_shared::messages::Process;
 
 /// Serialises the tests that run a whole pipeline: one pipeline's real-time processes would
@@ -57,12 +58,12 @@ impl Namespace {
     }
 
     /// Every file iceoryx2 left for this namespace: shared memory in /dev/shm and the service,
-    /// node and socket files under /tmp/iceoryx2.
+    /// node and socket files under the user's private IPC root (`fes_shared::ipc_root`).
     pub fn leftover_files(&self) -> Vec<PathBuf> {
         let prefix = file_prefix(&self.name);
         let mut found = vec![];
-        for root in [Path::new("/dev/shm"), Path::new("/tmp/iceoryx2")] {
-            collect(root, &prefix, &mut found);
+        for root in [PathBuf::from("/dev/shm"), default_root()] {
+            collect(&root, &prefix, &mut found);
         }
         found
     }
