@@ -1,11 +1,21 @@
 //! Records the git revision the recorder was built from (`FES_GIT_REVISION`), so that every
-//! recording says which code produced it. `-dirty` marks uncommitted changes to tracked files;
-//! outside a git checkout (a source tarball) it is `unknown`.
+//! recording says which code produced it. `-dirty` marks uncommitted changes to tracked files
+//! (as of the last change of HEAD or the index: see `git_watch.rs`); outside a git checkout (a
+//! source tarball) it is `unknown`.
 
+use std::path::Path;
 use std::process::Command;
 
+mod git_watch;
+
 fn git(args: &[&str]) -> Option<String> {
-    let out = Command::new("git").args(args).output().ok()?;
+    // No optional locks: `git status` would otherwise refresh and rewrite the index, which this
+    // script watches, and so mark itself stale.
+    let out = Command::new("git")
+        .arg("--no-optional-locks")
+        .args(args)
+        .output()
+        .ok()?;
     out.status
         .success()
         .then(|| String::from_utf8_lossy(&out.stdout).trim().to_owned())
@@ -21,24 +31,17 @@ fn main() {
         None => "unknown".to_owned(),
     };
     println!("cargo:rustc-env=FES_GIT_REVISION={revision}");
-    // A commit moves HEAD's ref and rewrites the index; an edit anywhere in the workspace can
-    // make it dirty.
-    if let Some(git_dir) = git(&["rev-parse", "--absolute-git-dir"]) {
-        for f in ["HEAD", "index", "refs", "packed-refs"] {
-            println!("cargo:rerun-if-changed={git_dir}/{f}");
+    // Without a rerun-if-changed line Cargo would rerun the script on any change in the package;
+    // this file and git_watch.rs are the script itself.
+    println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-changed=git_watch.rs");
+    let dirs = (
+        git(&["rev-parse", "--absolute-git-dir"]),
+        git(&["rev-parse", "--path-format=absolute", "--git-common-dir"]),
+    );
+    if let (Some(git_dir), Some(common_dir)) = dirs {
+        for f in git_watch::watched(Path::new(&git_dir), Path::new(&common_dir)) {
+            println!("cargo:rerun-if-changed={}", f.display());
         }
-    }
-    for dir in [
-        "shared",
-        "acquisition",
-        "estimator",
-        "controller",
-        "recorder",
-        "launcher",
-        "tests",
-        "bench",
-        "config",
-    ] {
-        println!("cargo:rerun-if-changed=../{dir}");
     }
 }
