@@ -208,8 +208,10 @@ mod tests {
             (200.0, -f64::INFINITY),
         ];
         for kind in ["paper", "kalman", "static"] {
-            let mut cfg = EstimatorConfig::default();
-            cfg.kind = kind.into();
+            let cfg = EstimatorConfig {
+                kind: kind.into(),
+                ..EstimatorConfig::default()
+            };
             let (mut clean, mut dirty) = (Model::new(&cfg, x0, 3), Model::new(&cfg, x0, 3));
             for seq in 0..800u64 {
                 let k = seq;
