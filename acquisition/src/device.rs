@@ -1,54 +1,9 @@
 //! The device boundary: what acquisition reads from the exoskeleton and what it applies.
+//!
+//! [`Reading`], [`Drive`] and [`Motor`] are `fes-subject`'s (the board speaks them too) and are
+//! re-exported here under their old path; the [`Device`] trait and its errors are std's side.
 
-/// One reading of the sensors, in physical units.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Reading {
-    /// Elbow angle, 0 = arm hanging, positive = flexion (rad).
-    pub elbow_rad: f64,
-    /// SEA deflection, motor side minus arm side (rad).
-    pub sea_deflection_rad: f64,
-    /// True FES torque of a simulated subject (N.m); NaN on real hardware.
-    pub tau_fes_true_nm: f64,
-}
-
-/// What the motor does for the next period.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub enum Motor {
-    /// Hold the motor's current angle: the arm rests on the SEA spring. The safe state, and the
-    /// stationary motor of the paper's protocol.
-    #[default]
-    Hold,
-    /// Drive this SEA torque on the arm (N.m, positive in flexion).
-    Torque(f64),
-}
-
-impl Motor {
-    /// The commanded torque, 0 while holding.
-    pub fn torque_nm(self) -> f64 {
-        match self {
-            Self::Hold => 0.0,
-            Self::Torque(nm) => nm,
-        }
-    }
-}
-
-/// What acquisition applies for the next period, after the interlock.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Drive {
-    /// Stimulation pulse width (us); 0 = no pulses.
-    pub pw_us: f64,
-    pub motor: Motor,
-}
-
-impl Drive {
-    /// Stimulation at `pw_us` with the motor holding.
-    pub fn stimulation(pw_us: f64) -> Self {
-        Self {
-            pw_us,
-            motor: Motor::Hold,
-        }
-    }
-}
+pub use fes_subject::{Drive, Motor, Reading};
 
 #[derive(Debug, thiserror::Error)]
 pub enum DeviceError {

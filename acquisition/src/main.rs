@@ -28,7 +28,7 @@ struct Args {
 fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
     match cfg.device.source.as_str() {
         "virtual" => Ok(Box::new(VirtualSubject::new(
-            &cfg.subject,
+            &cfg.subject.params(),
             cfg.session.seed,
         ))),
         other => anyhow::bail!("unknown device source '{other}'"),

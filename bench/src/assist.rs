@@ -164,7 +164,7 @@ fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyho
     let mut cfg = cfg.clone();
     cfg.controller.mode = "assist".into();
     cfg.validate().context("assist evaluation config")?;
-    let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
+    let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
     let fresh = subject.muscle().test_force_n(TEST_PW_US, TEST_S);
     let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut estimator = Estimator::new(&cfg);

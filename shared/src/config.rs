@@ -279,20 +279,70 @@ pub struct Subject {
 }
 
 impl Default for Subject {
+    /// The model crate's defaults, so that the numbers exist once (`config/default.toml` lists
+    /// them for people).
     fn default() -> Self {
+        Self::from(fes_subject::Params::default())
+    }
+}
+
+// The model counts its own ticks; they must be the session's.
+const _: () = assert!(
+    fes_subject::TICK_NS == TICK_NS,
+    "fes-subject's tick differs from the session tick"
+);
+
+impl Subject {
+    /// The virtual subject's parameters, field for field (same names, same units).
+    pub fn params(&self) -> fes_subject::Params {
+        fes_subject::Params {
+            fatigue_factor: self.fatigue_factor,
+            moment_arm_m: self.moment_arm_m,
+            inertia_kgm2: self.inertia_kgm2,
+            damping_nms_per_rad: self.damping_nms_per_rad,
+            gravity_nm: self.gravity_nm,
+            sea_stiffness_nm_per_rad: self.sea_stiffness_nm_per_rad,
+            motor_angle_rad: self.motor_angle_rad,
+            motor_time_constant_s: self.motor_time_constant_s,
+            encoder_bits: self.encoder_bits,
+            angle_noise_rad: self.angle_noise_rad,
+            sensor_fault_at_s: self.sensor_fault_at_s,
+            sensor_fault_s: self.sensor_fault_s,
+        }
+    }
+}
+
+impl From<fes_subject::Params> for Subject {
+    fn from(p: fes_subject::Params) -> Self {
+        // Destructured, so that a field added to the model's parameters fails to compile here
+        // until the config has it too.
+        let fes_subject::Params {
+            fatigue_factor,
+            moment_arm_m,
+            inertia_kgm2,
+            damping_nms_per_rad,
+            gravity_nm,
+            sea_stiffness_nm_per_rad,
+            motor_angle_rad,
+            motor_time_constant_s,
+            encoder_bits,
+            angle_noise_rad,
+            sensor_fault_at_s,
+            sensor_fault_s,
+        } = p;
         Self {
-            fatigue_factor: 5.0,
-            moment_arm_m: 0.012,
-            inertia_kgm2: 0.06,
-            damping_nms_per_rad: 1.0,
-            gravity_nm: 2.2,
-            sea_stiffness_nm_per_rad: 20.0,
-            motor_angle_rad: 0.35,
-            motor_time_constant_s: 0.02,
-            encoder_bits: 12,
-            angle_noise_rad: 0.0005,
-            sensor_fault_at_s: 0.0,
-            sensor_fault_s: 0.0,
+            fatigue_factor,
+            moment_arm_m,
+            inertia_kgm2,
+            damping_nms_per_rad,
+            gravity_nm,
+            sea_stiffness_nm_per_rad,
+            motor_angle_rad,
+            motor_time_constant_s,
+            encoder_bits,
+            angle_noise_rad,
+            sensor_fault_at_s,
+            sensor_fault_s,
         }
     }
 }
@@ -980,5 +1030,29 @@ mod tests {
         let err = Config::load(Path::new("/nonexistent/fes.toml")).unwrap_err();
         assert!(matches!(err, ConfigError::Read { .. }));
         assert!(err.to_string().contains("/nonexistent/fes.toml"));
+    }
+
+    #[test]
+    fn the_subject_section_converts_into_the_models_parameters_field_for_field() {
+        // Every field distinct, so a swapped pair of fields would show.
+        let p = fes_subject::Params {
+            fatigue_factor: 1.5,
+            moment_arm_m: 0.011,
+            inertia_kgm2: 0.07,
+            damping_nms_per_rad: 1.2,
+            gravity_nm: 2.3,
+            sea_stiffness_nm_per_rad: 21.0,
+            motor_angle_rad: 0.36,
+            motor_time_constant_s: 0.025,
+            encoder_bits: 14,
+            angle_noise_rad: 0.0004,
+            sensor_fault_at_s: 3.0,
+            sensor_fault_s: 0.5,
+        };
+        let sub = Subject::from(p);
+        assert_eq!(sub.params(), p);
+        assert_eq!(sub.fatigue_factor, 1.5);
+        assert_eq!(sub.sensor_fault_s, 0.5);
+        assert_eq!(Subject::default().params(), fes_subject::Params::default());
     }
 }

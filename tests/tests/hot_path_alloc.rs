@@ -75,7 +75,7 @@ fn check(wake: Wake, tag: &str) {
     let commands_in = ipc.subscriber::<Command>().unwrap();
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, &rt).unwrap();
 
-    let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
+    let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
     let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut interlock = Interlock::new(Limits::from_config(&cfg.safety));
     let mut model = Model::new(&cfg.estimator, [3.0, 0.03, 0.0, 220.0], cfg.session.seed);

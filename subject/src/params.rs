@@ -1,0 +1,57 @@
+//! The subject's parameters: a plain struct, so the model needs no config parser.
+//!
+//! The session config (`fes_shared::config::Subject`, same fields, same units) converts into it
+//! and takes its defaults from [`Params::default`], so there is one set of default numbers. The
+//! model trusts these values: the config's `validate()` is where they are checked, and a board
+//! that builds its own `Params` must keep within the same ranges.
+
+/// Parameters of the virtual subject.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// Multiplies every published fatigue rate: 1 = published, 5 = moderate, 15 = strong.
+    pub fatigue_factor: f64,
+    /// Effective moment arm turning biceps force into elbow torque (m).
+    pub moment_arm_m: f64,
+    /// Forearm, hand and exoskeleton link inertia about the elbow (kg.m^2).
+    pub inertia_kgm2: f64,
+    /// Viscous damping of the elbow (N.m.s/rad).
+    pub damping_nms_per_rad: f64,
+    /// Gravity torque with the forearm horizontal: m g l (N.m).
+    pub gravity_nm: f64,
+    /// SEA spring stiffness (N.m/rad).
+    pub sea_stiffness_nm_per_rad: f64,
+    /// Angle at which the motor holds the SEA until a command drives its torque (rad).
+    pub motor_angle_rad: f64,
+    /// Time constant of the motor's SEA torque loop when it is torque-controlled (s).
+    pub motor_time_constant_s: f64,
+    /// Encoder resolution (bits per revolution) of the elbow and SEA encoders.
+    pub encoder_bits: u32,
+    /// Standard deviation of the analog angle noise before quantisation (rad).
+    pub angle_noise_rad: f64,
+    /// Fault injection: the elbow encoder reads NaN from this session time on (s; 0 = never).
+    pub sensor_fault_at_s: f64,
+    /// How long the injected sensor fault lasts (s).
+    pub sensor_fault_s: f64,
+}
+
+impl Default for Params {
+    /// The lab's virtual subject: about 3 N.m at 300 us (moment arm 0.012 m on Ding's ~250 N),
+    /// moderate fatigue (5x the published rates), a forearm of 2.2 N.m gravity torque on a
+    /// 20 N.m/rad SEA, 12-bit encoders.
+    fn default() -> Self {
+        Self {
+            fatigue_factor: 5.0,
+            moment_arm_m: 0.012,
+            inertia_kgm2: 0.06,
+            damping_nms_per_rad: 1.0,
+            gravity_nm: 2.2,
+            sea_stiffness_nm_per_rad: 20.0,
+            motor_angle_rad: 0.35,
+            motor_time_constant_s: 0.02,
+            encoder_bits: 12,
+            angle_noise_rad: 0.0005,
+            sensor_fault_at_s: 0.0,
+            sensor_fault_s: 0.0,
+        }
+    }
+}
