@@ -435,10 +435,18 @@ mod tests {
     #[test]
     fn fatigue_management_tracks_the_needed_torque_and_spares_the_muscle() {
         // Four minutes of the shipped assist session: enough for the fixed share to tire the
-        // muscle and for the managed controller to rest it at least once.
+        // muscle. Whether the managed controller also rests in them (rather than only shifting
+        // the share to the motor) depends on the noise at the shipped published fatigue rates:
+        // seeds 1-8 rested in 2 of 8 runs (seed 1 did with rand_distr's noise, not with
+        // fes-subject's). At 5x the rates every one of those seeds rests 2-3 times, so the rest
+        // is checked there.
         let e = evaluate(&assist_config(), 240.0, None).unwrap();
         assert!(e.rmse_goal_met, "{}", table(&e));
-        assert!(e.managed.rests >= 1, "{}", table(&e));
+        let mut moderate = assist_config();
+        moderate.subject.fatigue_factor = 5.0;
+        let m = evaluate(&moderate, 240.0, None).unwrap();
+        assert!(m.managed.rests >= 1, "{}", table(&m));
+        assert!(m.rmse_goal_met, "{}", table(&m));
         assert!(
             e.managed.capacity_end > e.fixed.capacity_end + 0.1,
             "{}",
