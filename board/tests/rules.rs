@@ -351,6 +351,7 @@ fn ten_samples_are_averaged_into_each_reading() {
     rig.t_us += 25_000;
     let (r2, t2) = rig.next_reading();
     assert_eq!((r2.seq, t2, r2.samples), (2, 46_000, 1));
+    assert!((r2.elbow_rad - 0.020).abs() < 1e-7, "{}", r2.elbow_rad);
     let (r4, t4) = rig.next_reading();
     assert_eq!(
         (r4.seq, t4, r4.samples),
