@@ -139,7 +139,6 @@ impl Guard {
         self.state = State::Unarmed;
         self.requested_x10us = 0;
         self.last_drive_us = None;
-        self.last_rise_us = None;
         self.set(t_us, 0, Reason::Command, None)
     }
 

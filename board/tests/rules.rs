@@ -371,3 +371,27 @@ fn slew_limited_ticks_are_flagged() {
     assert!(!r.fault_flags.contains(FaultFlags::PW_LIMITED));
     assert_eq!(r.applied_pw_x10us, 1000);
 }
+
+/// After a trip or a new session the ramp starts at the ARM itself, even when the last step of
+/// the previous ramp was less than 10 ms before (the limit is on a ramp's rise, not a delay on
+/// re-arming).
+#[test]
+fn the_first_step_after_a_trip_or_hello_comes_with_the_arm() {
+    for via_hello in [false, true] {
+        let mut rig = Rig::new(BoardConfig::default());
+        let (r, t) = rig.next_reading();
+        rig.frame(t, &drive(r.seq, 100, DriveFlags::ARM)); // 20 us
+        let (r, t) = rig.next_reading(); // the tick's own step: 40 us
+        assert_eq!(rig.pw_us(), 40.0);
+        if via_hello {
+            rig.frame(t + 500, &hello(3));
+        } else {
+            rig.board.hardware_mut().sensor_fails_at_us = Some(rig.t_us);
+            rig.tick();
+            rig.board.hardware_mut().sensor_fails_at_us = None;
+        }
+        assert_eq!(rig.pw_us(), 0.0);
+        rig.frame(t + 1_500, &drive(r.seq, 100, DriveFlags::ARM));
+        assert_eq!(rig.pw_us(), 20.0, "via hello: {via_hello}");
+    }
+}
