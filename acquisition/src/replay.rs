@@ -133,6 +133,21 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         counters.ticks += 1;
         status.tick(monotonic_ns(), &counters, &latency)?;
     }
+    // The recording's final sample (its proof that stimulation went off) closes the replay's
+    // recording too, so both have the same samples; nothing waits for an answer to it.
+    if let Some(last) = log
+        .samples
+        .iter()
+        .rev()
+        .find(|s| s.flags & sample_flags::FINAL != 0)
+        .filter(|_| !shutdown.requested())
+    {
+        samples.publish(Sample {
+            t_sample_ns: monotonic_ns(),
+            flags: last.flags | sample_flags::REPLAYED,
+            ..*last
+        })?;
+    }
     info!(
         "replay done: {} of {} samples, {} deadline misses",
         counters.ticks,

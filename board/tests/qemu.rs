@@ -186,6 +186,14 @@ fn firmware_under_qemu_stops_stimulation_at_the_link_watchdog() {
     let qemu = path_from("FES_QEMU", root.join("target/qemu/qemu-system-arm"));
     for (what, p) in [("firmware ELF", &elf), ("QEMU", &qemu)] {
         if !p.exists() {
+            // CI sets FES_REQUIRE_QEMU once it has built the firmware and fetched QEMU: then a
+            // missing one is a failure, never a silent pass. Elsewhere (a plain `cargo test`)
+            // the skip is said.
+            assert!(
+                std::env::var_os("FES_REQUIRE_QEMU").is_none(),
+                "FES_REQUIRE_QEMU is set but there is no {what} at {}",
+                p.display()
+            );
             println!("SKIPPED firmware_under_qemu: no {what} at {}", p.display());
             return;
         }

@@ -63,11 +63,13 @@ fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behi
         run.stdout
     );
 
-    let rec = read_recording(&run.recording());
+    let mut rec = read_recording(&run.recording());
     assert!(
         has_summary(&run.recording()),
         "the recording was not finished"
     );
+    // The last sample is acquisition's proof that stimulation went off; it answers no tick.
+    take_final_sample(&mut rec.samples);
 
     // Every tick has a sample, in order, without gaps...
     let n = rec.samples.len() as u64;
@@ -279,11 +281,12 @@ fn sigterm_to_the_launcher_stops_the_session_safely_and_finishes_the_recording()
             "{other} logged its last line before acquisition stopped stimulation"
         );
     }
-    let rec = read_recording(&run.recording());
+    let mut rec = read_recording(&run.recording());
     assert!(
         has_summary(&run.recording()),
         "recording not finished after SIGTERM"
     );
+    take_final_sample(&mut rec.samples);
     assert!(rec.samples.len() > 100);
     // The estimator and the controller were still running when acquisition stopped: they
     // answered its last sample.
@@ -323,4 +326,20 @@ fn an_invalid_config_is_refused_before_anything_starts_and_names_the_field() {
         "processes were started with an invalid config"
     );
     assert_no_leftovers(&ns, &[]);
+}
+
+/// Removes the recording's last sample after checking it is acquisition's final one: flagged,
+/// pulse width 0, the motor holding, stamped after the last tick.
+fn take_final_sample(samples: &mut Vec<fes_shared::messages::Sample>) {
+    let last = samples.pop().expect("samples");
+    assert!(
+        last.flags & sample_flags::FINAL != 0,
+        "the recording does not end with the final sample: {last:?}"
+    );
+    assert_eq!(last.pw_us, 0.0);
+    assert_eq!(last.flags & sample_flags::MOTOR_TORQUE, 0);
+    let prev = samples.last().expect("ticks before the final sample");
+    assert_eq!(last.seq, prev.seq + 1);
+    assert!(last.t_sample_ns >= prev.t_sample_ns);
+    assert!(samples.iter().all(|s| s.flags & sample_flags::FINAL == 0));
 }
