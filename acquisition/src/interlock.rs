@@ -68,8 +68,9 @@ impl Reason {
 
 /// One second of session time: the dose window's bucket.
 const DOSE_BUCKET_NS: u64 = 1_000_000_000;
-/// Buckets of the dose window: the longest window the config allows, in seconds.
-pub const DOSE_BUCKETS: usize = fes_shared::config::HARD_DOSE_WINDOW_MAX_S as usize;
+/// Buckets of the dose window: the longest window the config allows, in seconds, plus the
+/// partly covered oldest second.
+pub const DOSE_BUCKETS: usize = fes_shared::config::HARD_DOSE_WINDOW_MAX_S as usize + 1;
 
 /// The limits the interlock enforces, in the units it works in.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -199,10 +200,13 @@ impl DoseWindow {
         self.on_ns[(self.second % DOSE_BUCKETS as u64) as usize] += on_ns;
     }
 
-    /// Stimulation time in the current second and the `window_s - 1` before it: never less
-    /// than the true sliding sum over the last `window_s` seconds.
+    /// Stimulation time in the current second and the `window_s` before it: the last
+    /// `window_s` seconds reach into the oldest of them, so this is never less than the true
+    /// sliding sum (it counts up to a second more: the safe side).
     fn total(&self, window_s: u64) -> u64 {
-        let n = window_s.clamp(1, DOSE_BUCKETS as u64).min(self.second + 1);
+        let n = (window_s + 1)
+            .clamp(1, DOSE_BUCKETS as u64)
+            .min(self.second + 1);
         (0..n)
             .map(|back| self.on_ns[((self.second - back) % DOSE_BUCKETS as u64) as usize])
             .sum()
@@ -235,7 +239,12 @@ pub struct Interlock {
     dose: DoseWindow,
     trips: u64,
     foreign_commands: u64,
+    /// Publishers rejected as foreign: never pinned, not even after the controller is gone.
+    rejected: [Option<PublisherId>; REJECTED_REMEMBERED],
 }
+
+/// How many foreign publishers the interlock remembers (the IPC allows 8 per topic).
+const REJECTED_REMEMBERED: usize = 16;
 
 impl Interlock {
     pub fn new(limits: Limits) -> Self {
@@ -255,6 +264,7 @@ impl Interlock {
             dose: DoseWindow::new(),
             trips: 0,
             foreign_commands: 0,
+            rejected: [None; REJECTED_REMEMBERED],
         }
     }
 
@@ -336,7 +346,9 @@ impl Interlock {
     /// The loop stopped stimulation inside a tick because the watchdog expired. This is a trip
     /// like any other: counted, latched, and left only by the streak and the ramp from 0.
     /// Returns true if it began a new trip.
-    pub fn watchdog_stop(&mut self) -> bool {
+    pub fn watchdog_stop(&mut self, now_ns: u64) -> bool {
+        // Book the stimulation applied until this moment into the dose window first.
+        self.advance_clock(now_ns);
         self.trip_with(Reason::Watchdog)
     }
 
@@ -348,7 +360,8 @@ impl Interlock {
         self.trip = reason;
         self.valid_streak = 0;
         self.requested = Drive::default();
-        self.applied.pw_us = 0.0;
+        // Stimulation off and the motor holding: its rate limit restarts from the SEA's torque.
+        self.applied = Drive::default();
         newly
     }
 
@@ -373,8 +386,17 @@ impl Interlock {
         let Some(answer) = t.answer else {
             return Ok(None);
         };
-        if self.pinned.is_some_and(|p| p != answer.publisher) {
+        let known_rogue = self.rejected.contains(&Some(answer.publisher));
+        if known_rogue || self.pinned.is_some_and(|p| p != answer.publisher) {
             self.foreign_commands += 1;
+            if !known_rogue {
+                let slot = (self.foreign_commands as usize) % REJECTED_REMEMBERED;
+                if let Some(free) = self.rejected.iter_mut().find(|r| r.is_none()) {
+                    *free = Some(answer.publisher);
+                } else {
+                    self.rejected[slot] = Some(answer.publisher);
+                }
+            }
             return Err(Reason::ForeignPublisher);
         }
         let c = answer.command;
@@ -718,7 +740,7 @@ mod tests {
     #[test]
     fn rule7_the_loops_watchdog_stop_is_a_latched_trip() {
         let (mut il, t) = stimulating(200.0);
-        assert!(il.watchdog_stop());
+        assert!(il.watchdog_stop(t + 2 * MS));
         assert_eq!(il.trips(), 1);
         let v = step(&mut il, t + 5 * MS, Some(cmd(200.0)));
         assert_eq!((v.drive.pw_us, v.reason), (0.0, Reason::Watchdog));
@@ -936,6 +958,45 @@ mod tests {
         assert!(dose_rests >= 2, "the dose limit never acted ({dose_rests})");
     }
 
+    /// The window slides by ticks, the buckets by seconds: stimulation in the tail of the oldest
+    /// second still counts. On-off patterns at every phase against a second's boundary.
+    #[test]
+    fn rule5_the_dose_limit_holds_over_every_sliding_window() {
+        // The tightest window the config allows, and a rest short enough to come back into the
+        // window's oldest second.
+        let mut cfg = config();
+        cfg.safety.dose_window_s = 10.0;
+        cfg.safety.max_dose_s = 8.0;
+        cfg.safety.forced_rest_s = 5.0;
+        let l = Limits::from_config(&cfg);
+        let window = (l.dose_window_ns / TICK_NS) as usize;
+        for (on, off, phase) in [
+            (5000, 0, 0),
+            (70, 30, 55),
+            (95, 5, 3),
+            (40, 10, 97),
+            (150, 50, 0),
+        ] {
+            let mut il = Interlock::new(l);
+            let mut on_ticks: Vec<bool> = Vec::new();
+            let mut t = 0;
+            for k in 0..(3 * window) {
+                let stimulate = k >= phase && (k - phase) % (on + off) < on;
+                t += 10 * MS;
+                let v = step(&mut il, t, Some(cmd(if stimulate { 100.0 } else { 0.0 })));
+                on_ticks.push(v.drive.pw_us > 0.0);
+                let from = on_ticks.len().saturating_sub(window);
+                let dose = on_ticks[from..].iter().filter(|on| **on).count() as u64 * TICK_NS;
+                assert!(
+                    dose <= l.max_dose_ns,
+                    "pattern {on}/{off} at phase {phase}, tick {k}: {} s in the last {} s",
+                    dose as f64 * 1e-9,
+                    window / 100
+                );
+            }
+        }
+    }
+
     #[test]
     fn idle_and_safe_modes_never_stimulate() {
         for mode in [Mode::Idle, Mode::Safe] {
@@ -1074,6 +1135,21 @@ mod tests {
         assert_eq!(v.reason, Reason::None);
         assert_eq!(v.drive.pw_us, limits().slew_up_us_per_10ms, "ramps from 0");
         assert_eq!(il.pinned_publisher(), Some(next));
+    }
+
+    /// A rogue rejected while the controller lived is not pinned when the controller dies.
+    #[test]
+    fn rule6_a_rejected_rogue_never_becomes_the_controller() {
+        let (mut il, mut t) = stimulating(200.0);
+        t += 10 * MS;
+        step_from(&mut il, t, Some(cmd(300.0)), ROGUE, &ok_reading());
+        il.release_publisher();
+        for _ in 0..50 {
+            t += 10 * MS;
+            let v = step_from(&mut il, t, Some(cmd(300.0)), ROGUE, &ok_reading());
+            assert_eq!((v.drive.pw_us, v.reason), (0.0, Reason::ForeignPublisher));
+        }
+        assert_eq!(il.pinned_publisher(), None);
     }
 
     #[test]

@@ -115,19 +115,20 @@ impl TickCore {
         (self.sample, stop)
     }
 
-    /// When the watchdog expires (monotonic ns) while stimulating: the loop must stop at that
-    /// moment if no valid command comes first.
+    /// When the watchdog expires (monotonic ns) while stimulating or driving the motor: the loop
+    /// must stop at that moment if no valid command comes first.
     pub fn watchdog_deadline_ns(&self) -> Option<u64> {
-        (self.applied.pw_us > 0.0)
+        (self.applied != Drive::default())
             .then(|| self.interlock.watchdog_expiry_ns())
             .flatten()
     }
 
-    /// The watchdog expired inside the tick: stimulation off now, counted and latched as a trip.
-    /// Returns the drive to apply at once and whether a new trip began.
-    pub fn watchdog_stop(&mut self) -> (Drive, bool) {
-        let newly = self.interlock.watchdog_stop();
-        self.applied.pw_us = 0.0;
+    /// The watchdog expired inside the tick: stimulation off and the motor holding now,
+    /// counted and latched as a trip. Returns the drive to apply at once and whether a new trip
+    /// began.
+    pub fn watchdog_stop(&mut self, now_ns: u64) -> (Drive, bool) {
+        let newly = self.interlock.watchdog_stop(now_ns);
+        self.applied = Drive::default();
         (self.applied, newly)
     }
 

@@ -193,7 +193,7 @@ fn wait_settling_watchdog(
         if let Some(r) = wait_for_command(ports, core, k, expiry)? {
             return Ok(Some(r));
         }
-        let (drive, _) = core.watchdog_stop();
+        let (drive, _) = core.watchdog_stop(monotonic_ns());
         device.apply(drive).context("device: stop on watchdog")?;
         warn!(
             "stimulation off at t_mono_ns={}: no valid command for {} ms (tick {k})",
