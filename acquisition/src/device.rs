@@ -22,4 +22,14 @@ pub trait Device {
     fn read(&mut self) -> Result<Reading, DeviceError>;
     /// Applies a drive until the next call.
     fn apply(&mut self, drive: Drive) -> Result<(), DeviceError>;
+    /// True when `read` blocks until the device's own next reading (a board on its own timer):
+    /// the loop then takes the reading's arrival as the tick's wake time instead of sleeping.
+    fn paced_by_device(&self) -> bool {
+        false
+    }
+    /// Called once at shutdown after the shutdown drive was applied, for a device that has an
+    /// explicit stop of its own (the board's STOP, which latches it off).
+    fn stop(&mut self) -> Result<(), DeviceError> {
+        Ok(())
+    }
 }

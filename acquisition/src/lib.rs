@@ -6,6 +6,7 @@
 
 pub mod device;
 pub mod interlock;
+pub mod serial;
 pub mod tick;
 pub mod torque;
 pub mod virtual_subject;

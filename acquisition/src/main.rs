@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 use fes_acquisition::device::Device;
+use fes_acquisition::serial::SerialDevice;
 use fes_acquisition::virtual_subject::VirtualSubject;
 use fes_shared::cli::CommonArgs;
 use fes_shared::config::Config;
@@ -31,6 +32,7 @@ fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
             &cfg.subject.params(),
             cfg.session.seed,
         ))),
+        "serial" => Ok(Box::new(SerialDevice::open(&cfg.device.serial)?)),
         other => anyhow::bail!("unknown device source '{other}'"),
     }
 }

@@ -77,6 +77,10 @@ pub fn run(
 
     // Rule 4: stimulation off before anything else shuts down, also after an error or a panic.
     let off = device.apply(core.shutdown());
+    // A board also gets its explicit STOP; its own watchdog covers a failure of this one.
+    if let Err(e) = device.stop() {
+        warn!("device stop after the shutdown drive: {e}");
+    }
     let stopped_at = monotonic_ns();
     // The recording's proof that stimulation went off: one last sample with the drive left
     // applied. Best effort: after an IPC failure there may be nobody to send it to.
@@ -118,16 +122,30 @@ fn tick_until_stopped(
 ) -> anyhow::Result<()> {
     let period = cfg.device.wall_tick_ns();
     let t0 = monotonic_ns() + START_DELAY_NS;
+    // A board on its own timer paces the loop (docs/design.md): its Reading's arrival is the
+    // tick's wake time, and the command deadline runs from it.
+    let paced = device.paced_by_device();
     for k in 0u64.. {
-        let scheduled = t0 + k * period;
-        sleep_until(scheduled);
+        let mut scheduled = t0 + k * period;
+        let mut paced_reading = None;
+        if paced {
+            paced_reading = Some(device.read().context("device read")?);
+            scheduled = monotonic_ns();
+        } else {
+            sleep_until(scheduled);
+        }
         let wake = monotonic_ns();
         if shutdown.requested() {
             break;
         }
-        ports.latency.record(Hop::TickJitter, wake - scheduled);
+        if !paced {
+            ports.latency.record(Hop::TickJitter, wake - scheduled);
+        }
 
-        let reading = device.read().context("device read")?;
+        let reading = match paced_reading {
+            Some(r) => r,
+            None => device.read().context("device read")?,
+        };
         let (sample, stop) = core.sense(k, wake, &reading);
         if let Some(drive) = stop {
             device

@@ -255,7 +255,8 @@ impl Default for Safety {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Device {
-    /// Device backend: `virtual` (the simulated subject of `[subject]`) or `replay:<file.mcap>`
+    /// Device backend: `virtual` (the simulated subject of `[subject]`), `serial` (the board on
+    /// `[device.serial]`: the exoskeleton, or `fes-board-sim` on a pty) or `replay:<file.mcap>`
     /// (the recorded samples of a session, republished; nothing is stimulated).
     pub source: String,
     /// Session seconds per wall second. 1 = real time; >1 only with the virtual subject
@@ -264,6 +265,31 @@ pub struct Device {
     /// Replay only: `recorded` publishes a sample every tick as recorded; `lockstep` publishes
     /// the next sample as soon as the command for the last one arrived (as fast as possible).
     pub replay_pace: ReplayPace,
+    /// The board's serial port, used when `source = "serial"`.
+    pub serial: Serial,
+}
+
+/// The link to the board (`device.source = "serial"`), see docs/protocol.md.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Serial {
+    /// The port: `/dev/ttyACM0` for the board, the `pty /dev/pts/N` line of `fes-board-sim`.
+    pub path: String,
+    /// Line speed (bit/s). A pty ignores it; the board's UART runs at 921600.
+    pub baud: u32,
+    /// No Reading for this long (ms) means the board went silent: the session stops. Five
+    /// board ticks by default, so one lost frame or a scheduler hiccup does not end a session.
+    pub timeout_ms: u64,
+}
+
+impl Default for Serial {
+    fn default() -> Self {
+        Self {
+            path: String::new(),
+            baud: 921_600,
+            timeout_ms: 50,
+        }
+    }
 }
 
 /// See [`Device::replay_pace`].
@@ -281,6 +307,7 @@ impl Default for Device {
             source: "virtual".into(),
             time_scale: 1.0,
             replay_pace: ReplayPace::Recorded,
+            serial: Serial::default(),
         }
     }
 }
@@ -789,12 +816,35 @@ impl Config {
         let d = &self.device;
         match d.replay_file() {
             _ if d.source == "virtual" => {}
+            _ if d.source == "serial" => {
+                if d.serial.path.is_empty() {
+                    return Err(invalid(
+                        "device.serial.path",
+                        "must name the board's port when device.source = \"serial\"",
+                    ));
+                }
+                if d.serial.baud == 0 {
+                    return Err(invalid("device.serial.baud", "must be > 0"));
+                }
+                if !(10..=1000).contains(&d.serial.timeout_ms) {
+                    return Err(invalid(
+                        "device.serial.timeout_ms",
+                        "must be 10..=1000 (one board tick to one second)",
+                    ));
+                }
+                if d.time_scale != 1.0 {
+                    return Err(invalid(
+                        "device.time_scale",
+                        "must be 1 with the serial board (its clock is real time)",
+                    ));
+                }
+            }
             Some(file) if !file.as_os_str().is_empty() => {}
             _ => {
                 return Err(invalid(
                     "device.source",
                     format!(
-                        "unknown source '{}' (known: virtual, replay:<file.mcap>)",
+                        "unknown source '{}' (known: virtual, serial, replay:<file.mcap>)",
                         d.source
                     ),
                 ));
@@ -1223,5 +1273,23 @@ mod tests {
         assert_eq!(sub.fatigue_factor, 1.5);
         assert_eq!(sub.sensor_fault_s, 0.5);
         assert_eq!(Subject::default().params(), fes_subject::Params::default());
+    }
+
+    #[test]
+    fn a_serial_source_needs_a_path_and_real_time() {
+        let err = Config::parse("[device]\nsource = \"serial\"").unwrap_err();
+        assert!(err.to_string().contains("device.serial.path"), "{err}");
+        let cfg =
+            Config::parse("[device]\nsource = \"serial\"\n[device.serial]\npath = \"/dev/pts/9\"")
+                .unwrap();
+        assert_eq!(cfg.device.serial.baud, 921_600);
+        assert_eq!(cfg.device.serial.timeout_ms, 50);
+        let err = Config::parse(
+            "[device]\nsource = \"serial\"\ntime_scale = 2.0\n[device.serial]\npath = \"/dev/pts/9\"",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("device.time_scale"), "{err}");
+        let err = Config::parse("[device.serial]\npath = \"x\"\nbogus = 1").unwrap_err();
+        assert!(err.to_string().contains("bogus"), "{err}");
     }
 }

@@ -1,0 +1,221 @@
+//! `fes-board-sim`: the exoskeleton board emulated on the PC, for running the whole serial path
+//! (acquisition's `device.source = "serial"`) without the board.
+//!
+//! The board's own safety core (`fes_board::Board`) runs on a 1 kHz loop at absolute monotonic
+//! times, over the virtual subject (`fes-subject`), on a pseudo-terminal: the same code as the
+//! firmware, so what a test shows here about the watchdog is the board's rule, not a copy of it.
+
+mod faults;
+mod pty;
+mod subject_hw;
+
+use std::fs::File;
+use std::io::{ErrorKind, Read, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+use fes_board::{Board, BoardConfig, Event, Identity, Output, Reason};
+use fes_link::{BoardKind, MAX_FRAME_LEN, encode};
+use fes_shared::clock::{monotonic_ns, sleep_until};
+use fes_shared::config::Config;
+use fes_shared::shutdown::Shutdown;
+
+use crate::faults::{FaultConfig, Faults};
+use crate::subject_hw::SubjectHardware;
+
+/// The exoskeleton board emulated on a pseudo-terminal.
+///
+/// Prints `pty /dev/pts/N` as the first line of stdout: point `[device.serial] path` at it.
+/// Runs fes-board's safety core (watchdog, slew limit, ceiling) at 1 kHz in real time over the
+/// virtual subject, with the board's default limits (watchdog 30 ms). Time runs at 1x only.
+/// SIGTERM or SIGINT stops it: pulse width 0, a `shutdown` line in the event log.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    /// Session config whose `[subject]` parameters the virtual subject uses (defaults if absent).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Seed of the subject's noise and of the fault injection.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Also write the pty path (one line) to this file.
+    #[arg(long)]
+    pty_file: Option<PathBuf>,
+    /// Append the board's event log (a JSON line per change of pulse width) to this file.
+    #[arg(long)]
+    event_log: Option<PathBuf>,
+    /// Probability that a frame the board sends is dropped.
+    #[arg(long, default_value_t = 0.0, value_parser = probability)]
+    drop: f64,
+    /// Probability that one random bit of a frame the board sends is flipped.
+    #[arg(long, default_value_t = 0.0, value_parser = probability)]
+    corrupt: f64,
+    /// Hold every outgoing frame this long (ms of board time).
+    #[arg(long, default_value_t = 0)]
+    delay_ms: u64,
+    /// Send nothing after this many seconds of board time (the board keeps running).
+    #[arg(long)]
+    silent_after: Option<f64>,
+}
+
+fn probability(s: &str) -> Result<f64, String> {
+    let p: f64 = s.parse().map_err(|e| format!("{e}"))?;
+    if (0.0..=1.0).contains(&p) {
+        Ok(p)
+    } else {
+        Err(format!("{p} is not a probability (0..=1)"))
+    }
+}
+
+/// This emulator's version, reported as the firmware version in BoardInfo.
+fn version() -> [u8; 3] {
+    let v = |s: &str| s.parse().unwrap_or(0);
+    [
+        v(env!("CARGO_PKG_VERSION_MAJOR")),
+        v(env!("CARGO_PKG_VERSION_MINOR")),
+        v(env!("CARGO_PKG_VERSION_PATCH")),
+    ]
+}
+
+/// Where a call's outputs go: frames to the fault injector, events to the log.
+struct Sinks {
+    faults: Faults,
+    log: Option<File>,
+}
+
+impl Sinks {
+    fn emit(&mut self, t_us: u64, out: &Output) -> anyhow::Result<()> {
+        if let Some(frame) = &out.frame {
+            let mut buf = [0u8; MAX_FRAME_LEN];
+            let n = encode(frame, &mut buf).context("encode")?;
+            self.faults.push(t_us, &buf[..n]);
+        }
+        if let Some(event) = &out.event {
+            self.log_event(event)?;
+        }
+        Ok(())
+    }
+
+    fn log_event(&mut self, event: &Event) -> anyhow::Result<()> {
+        if let Some(log) = &mut self.log {
+            // One write per line on an unbuffered file: a reader sees whole lines at once.
+            log.write_all(event.to_line().as_bytes())
+                .context("event log")?;
+        }
+        Ok(())
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let params = match &args.config {
+        Some(path) => Config::load(path)?.subject.params(),
+        None => Config::default().subject.params(),
+    };
+    let shutdown = Shutdown::install().context("signal handlers")?;
+    let limits = BoardConfig::default()
+        .validate()
+        .context("the board's default limits")?;
+    let mut board = Board::new(
+        SubjectHardware::new(&params, args.seed),
+        limits,
+        Identity {
+            firmware_version: version(),
+            kind: BoardKind::PcEmulator,
+        },
+    );
+    let mut pty = pty::Pty::open()?;
+    println!("pty {}", pty.slave_path);
+    std::io::stdout().flush()?;
+    if let Some(path) = &args.pty_file {
+        std::fs::write(path, format!("{}\n", pty.slave_path))
+            .with_context(|| format!("write {}", path.display()))?;
+    }
+    let log = match &args.event_log {
+        Some(path) => Some(
+            File::options()
+                .create(true)
+                .append(true)
+                .open(path)
+                .with_context(|| format!("open {}", path.display()))?,
+        ),
+        None => None,
+    };
+    let mut sinks = Sinks {
+        faults: Faults::new(
+            FaultConfig {
+                drop: args.drop,
+                corrupt: args.corrupt,
+                delay_us: args.delay_ms * 1000,
+                silent_after_us: args.silent_after.map(|s| (s * 1e6) as u64),
+            },
+            args.seed,
+        ),
+        log,
+    };
+
+    let t0 = monotonic_ns();
+    let mut done_ms: u64 = 0;
+    let mut rx = [0u8; 256];
+    let mut tx = Vec::with_capacity(4096);
+    while !shutdown.requested() {
+        sleep_until(t0 + (done_ms + 1) * 1_000_000);
+        // Board time is ticks x 1 ms, as on the board; a late wake-up runs the missed ticks.
+        let now_ms = (monotonic_ns() - t0) / 1_000_000;
+        while done_ms < now_ms {
+            done_ms += 1;
+            let out = board.tick_1khz(done_ms * 1000);
+            sinks.emit(done_ms * 1000, &out)?;
+        }
+        let t_us = done_ms * 1000;
+        loop {
+            match pty.master.read(&mut rx) {
+                Ok(0) => break,
+                Ok(n) => {
+                    for &b in &rx[..n] {
+                        let out = board.on_rx_byte(t_us, b);
+                        sinks.emit(t_us, &out)?;
+                    }
+                }
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => return Err(e).context("read the pty"),
+            }
+        }
+        tx.clear();
+        sinks.faults.due(t_us, &mut tx);
+        if !tx.is_empty() {
+            match pty.master.write(&tx) {
+                // A full pty (no host reading) loses frames, as a UART with nobody listening
+                // does; a partial frame is resynchronised by the host's decoder.
+                Ok(_) => {}
+                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {}
+                Err(e) => return Err(e).context("write the pty"),
+            }
+        }
+    }
+    let t_us = done_ms * 1000;
+    let event = board.shutdown(t_us).unwrap_or(Event {
+        t_board_us: t_us,
+        pw_x10us: 0,
+        reason: Reason::Shutdown,
+        last_drive_us: None,
+    });
+    sinks.log_event(&event)?;
+    eprintln!(
+        "fes-board-sim: shutdown at board time {} ms; {} frames dropped, {} corrupted by injection",
+        done_ms, sinks.faults.dropped, sinks.faults.corrupted
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fes-board-sim: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,170 @@
+//! A whole session through the serial path: `fes-board-sim` on a pty, acquisition with
+//! `device.source = "serial"` on it, the estimator and the controller. The pipeline stimulates
+//! through the board; acquisition killed with SIGKILL during a stimulation leaves the board on
+//! its own, and its watchdog (board time, in the emulator's event log) stops stimulation.
+
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use fes_shared::ipc::{Ipc, Sub};
+use fes_shared::messages::{Process, Sample};
+use fes_tests::{Namespace, Proc, bin_dir, exclusive, write_config};
+
+/// fes-board's default link watchdog, which the emulator runs.
+const BOARD_WATCHDOG_US: u64 = 30_000;
+
+/// The emulator as a child, killed by PID on drop.
+struct BoardSim {
+    child: Child,
+    pty: String,
+    event_log: PathBuf,
+}
+
+impl BoardSim {
+    fn start(ns: &Namespace) -> Self {
+        let event_log = ns.dir.join("board-events.jsonl");
+        let mut child = Command::new(bin_dir().join("fes-board-sim"))
+            .args(["--seed", "3", "--event-log"])
+            .arg(&event_log)
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("start fes-board-sim");
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let pty = line
+            .trim()
+            .strip_prefix("pty ")
+            .expect("pty line")
+            .to_string();
+        Self {
+            child,
+            pty,
+            event_log,
+        }
+    }
+
+    /// (t_board_us, pw_us, reason, last_drive_us) of every event line.
+    fn events(&self) -> Vec<(u64, f64, String, Option<u64>)> {
+        let text = std::fs::read_to_string(&self.event_log).unwrap_or_default();
+        text.lines()
+            .map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                (
+                    v["t_board_us"].as_u64().unwrap(),
+                    v["pw_us"].as_f64().unwrap(),
+                    v["reason"].as_str().unwrap().to_string(),
+                    v["last_drive_us"].as_u64(),
+                )
+            })
+            .collect()
+    }
+}
+
+impl Drop for BoardSim {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn samples_until(
+    sub: &Sub<Sample>,
+    seen: &mut Vec<Sample>,
+    limit: Duration,
+    what: &str,
+    procs: &[Proc],
+    mut done: impl FnMut(&[Sample]) -> bool,
+) {
+    let start = Instant::now();
+    loop {
+        while let Some(s) = sub.try_recv().unwrap() {
+            seen.push(s);
+        }
+        if done(seen) {
+            return;
+        }
+        assert!(
+            start.elapsed() < limit,
+            "timed out waiting for {what}; logs: {:?}",
+            procs.iter().map(Proc::lines).collect::<Vec<_>>()
+        );
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+#[test]
+fn a_session_stimulates_through_the_board_and_its_watchdog_stops_a_killed_acquisition() {
+    let _machine = exclusive();
+    let ns = Namespace::new("serial");
+    let board = BoardSim::start(&ns);
+    let config = write_config(
+        &ns,
+        "serial.toml",
+        &format!(
+            "
+[device]
+source = \"serial\"
+
+[device.serial]
+path = \"{}\"
+
+[protocol]
+peaks_us = [250.0]
+step_ms = 100.0
+rest_s = 0.5
+cycle_rest_s = 0.5
+lead_in_s = 0.5
+
+[safety]
+watchdog_ms = 30.0
+max_continuous_stim_s = 30.0
+",
+            board.pty
+        ),
+    );
+    let ipc = Ipc::open("serial_observer", &ns.name).unwrap();
+    let samples: Sub<Sample> = ipc.polled_subscriber().unwrap();
+    let mut procs: Vec<Proc> = [Process::Estimator, Process::Controller]
+        .into_iter()
+        .map(|p| Proc::spawn(p, &ns, &config))
+        .collect();
+    std::thread::sleep(Duration::from_millis(500));
+    procs.push(Proc::spawn(Process::Acquisition, &ns, &config));
+
+    let mut seen = vec![];
+    // Well into a ramp up: the stimulation goes on for a while whatever comes next.
+    samples_until(
+        &samples,
+        &mut seen,
+        Duration::from_secs(30),
+        "stimulation through the board",
+        &procs,
+        |s| s.last().is_some_and(|s| (60.0..=200.0).contains(&s.pw_us)),
+    );
+    let stimulating = seen.iter().filter(|s| s.pw_us > 0.0).count();
+    let acquisition = procs.last_mut().unwrap();
+    acquisition.kill9();
+    std::thread::sleep(Duration::from_millis(300));
+
+    let events = board.events();
+    println!("{stimulating} samples with pw > 0 before the kill; board events: {events:?}");
+    assert!(stimulating > 5);
+    assert!(
+        events.iter().any(|e| e.1 >= 60.0 && e.2 != "watchdog"),
+        "the board never stimulated: {events:?}"
+    );
+    let last = events.last().expect("events");
+    assert_eq!(last.1, 0.0, "stimulation still on: {events:?}");
+    assert_eq!(last.2, "watchdog", "{events:?}");
+    let last_drive = last.3.expect("last_drive_us on a watchdog line");
+    let delay = last.0 - last_drive;
+    println!("board watchdog stopped stimulation {delay} us of board time after the last Drive");
+    assert!(
+        (BOARD_WATCHDOG_US..=BOARD_WATCHDOG_US + 1000).contains(&delay),
+        "watchdog after {delay} us"
+    );
+}
