@@ -152,8 +152,18 @@ fn check_times(name: &str, checks: &[(usize, u64, u64)], stalls: &[(u64, u64)], 
     for &(rep, t_fault, t_off) in checks {
         assert!(
             t_off - t_fault <= bound_ns || stalled(stalls, t_fault, t_off),
-            "{name}, rep {rep}: stimulation off {:.1} ms after the fault with no machine stall to explain it",
-            (t_off - t_fault) as f64 / 1e6
+            "{name}, rep {rep}: stimulation off {:.1} ms after the fault with no machine stall to explain it \
+             (stalls seen within 100 ms: {:?})",
+            (t_off - t_fault) as f64 / 1e6,
+            stalls
+                .iter()
+                .filter(|&&(a, b)| stalled(
+                    &[(a, b)],
+                    t_fault.saturating_sub(100_000_000),
+                    t_off + 100_000_000
+                ))
+                .map(|&(a, b)| ((a as f64 - t_fault as f64) / 1e6, (b - a) as f64 / 1e6))
+                .collect::<Vec<_>>()
         );
     }
 }
@@ -242,6 +252,33 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
             "rep {rep}: stimulation after the watchdog stop"
         );
         if let Some(t_off) = t_off {
+            // What a slow stop looked like, for the person reading a failure.
+            let slow = t_off - t_kill > WATCHDOG_NS + SLACK_NS;
+            let last_cmd = obs
+                .seen_commands
+                .iter()
+                .filter(|c| c.t_publish_ns < t_kill)
+                .last();
+            let ticks: Vec<String> = obs
+                .seen
+                .iter()
+                .filter(|s| {
+                    s.t_sample_ns + 40_000_000 > t_kill && s.t_sample_ns < t_off + 20_000_000
+                })
+                .map(|s| {
+                    format!(
+                        "{:+.1}:{}",
+                        (s.t_sample_ns as f64 - t_kill as f64) / 1e6,
+                        s.pw_us
+                    )
+                })
+                .collect();
+            slow.then(|| eprintln!(
+                "rep {rep}: off {:.1} ms after the kill; last command published {:.1} ms before it; samples {}",
+                (t_off - t_kill) as f64 / 1e6,
+                last_cmd.map_or(f64::NAN, |c| (t_kill - c.t_publish_ns) as f64 / 1e6),
+                ticks.join(" ")
+            ));
             checks.push((rep, t_kill, t_off));
         }
         procs.retain(|p| p.process != Process::Controller);
