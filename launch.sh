@@ -2,6 +2,7 @@
 # Runs one FES session on the lab PC: builds the release binaries if they are missing or stale,
 # then hands over to fes-launch (which starts, supervises and stops every process).
 # Usage: ./launch.sh [--duration SECONDS] [--config FILE] [--out DIR] [--namespace NS] ...
+#        ./launch.sh --board sim|qemu ...   (the pipeline over the serial link, see docs/board.md)
 #        ./launch.sh --help
 # Paths given on the command line are relative to the current directory; without --config the
 # repository's config/default.toml is used, and recordings go to ./recordings.
@@ -18,10 +19,32 @@ target_dir="${CARGO_TARGET_DIR:-$here/target}"
 
 args=("$@")
 has_config=no
+board=
+prev=
 for a in "$@"; do
-    case "$a" in --config|--config=*) has_config=yes ;; esac
+    case "$a" in
+        --config|--config=*) has_config=yes ;;
+        --board=*) board="${a#--board=}" ;;
+    esac
+    [ "$prev" = --board ] && board="$a"
+    prev="$a"
 done
 if [ "$has_config" = no ]; then
     args=(--config "$here/config/default.toml" "${args[@]}")
+fi
+# --board qemu runs the real firmware: build it (its own workspace, thumbv7em target) and fetch
+# QEMU 7.2 into target/qemu on first use, then tell fes-launch where both are.
+if [ "$board" = qemu ]; then
+    if ! rustup target list --installed 2>/dev/null | grep -q thumbv7em-none-eabihf; then
+        echo "launch.sh: --board qemu needs the firmware target: rustup target add thumbv7em-none-eabihf" >&2
+        exit 1
+    fi
+    # From inside firmware/: its .cargo/config.toml (target, linker script) is read from there.
+    (cd "$here/firmware" && cargo build --release --quiet)
+    qemu="$("$here/firmware/qemu/fetch.sh" | tail -n 1)" || {
+        echo "launch.sh: QEMU could not be had: $qemu" >&2
+        exit 1
+    }
+    args+=(--qemu "$qemu" --firmware "$here/firmware/target/thumbv7em-none-eabihf/release/fes-firmware")
 fi
 exec "$target_dir/release/fes-launch" "${args[@]}"

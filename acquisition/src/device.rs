@@ -32,4 +32,8 @@ pub trait Device {
     fn stop(&mut self) -> Result<(), DeviceError> {
         Ok(())
     }
+    /// The board and its link's statistics, for a device behind a link (the `link` topic).
+    fn link_report(&self) -> Option<fes_shared::messages::Link> {
+        None
+    }
 }

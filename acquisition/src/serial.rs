@@ -25,6 +25,8 @@ use rustix::event::{PollFd, PollFlags, poll};
 use rustix::termios::{OptionalActions, QueueSelector, tcflush, tcgetattr, tcsetattr};
 use tracing::{info, warn};
 
+use fes_shared::messages::{Link, link_flags};
+
 use crate::device::{Device, DeviceError, Drive, Motor, Reading};
 
 /// How often the handshake repeats Hello (docs/protocol.md).
@@ -111,6 +113,8 @@ pub struct LinkStats {
     /// Readings never received (gaps in seq).
     pub gaps: u64,
     pub nacks: u64,
+    /// Readings after which the board had not accepted a Drive for the tick before.
+    pub board_missed_drives: u64,
     /// The board's counters from its latest Reading.
     pub board: fes_link::ReadingCounters,
     last_seq: Option<u32>,
@@ -124,6 +128,14 @@ impl LinkStats {
             self.gaps += u64::from(seq.wrapping_sub(last).saturating_sub(1));
         }
         self.last_seq = Some(seq);
+    }
+
+    /// Counts a Reading whose `last_drive_seq` is not the tick before: the board ran that tick
+    /// without a fresh Drive. Before the first accepted Drive there is nothing to miss.
+    pub fn on_board_drive(&mut self, seq: u32, last_drive_seq: u32) {
+        if last_drive_seq != 0 && last_drive_seq.wrapping_add(1) != seq {
+            self.board_missed_drives += 1;
+        }
     }
 
     /// Lost Readings: never received, or received too late to be used.
@@ -143,7 +155,11 @@ pub struct SerialDevice {
     /// The newest Reading handed to the loop, and whether a Drive answered it yet.
     latest: Option<fes_link::Reading>,
     answered: bool,
+    /// When the newest Reading arrived (monotonic ns), for the turnaround.
+    arrived_ns: u64,
     stats: LinkStats,
+    /// Reading arrival to Drive written (ns); allocated once here, recording never allocates.
+    turnaround: hdrhistogram::Histogram<u64>,
 }
 
 impl SerialDevice {
@@ -177,7 +193,10 @@ impl SerialDevice {
             info: handshake_placeholder(),
             latest: None,
             answered: true,
+            arrived_ns: 0,
             stats: LinkStats::default(),
+            turnaround: hdrhistogram::Histogram::new_with_bounds(1_000, 10_000_000_000, 3)
+                .expect("valid histogram bounds"),
         };
         dev.info = dev.handshake()?;
         let i = &dev.info;
@@ -202,6 +221,55 @@ impl SerialDevice {
 
     pub fn stats(&self) -> &LinkStats {
         &self.stats
+    }
+
+    /// The board and the link so far, as the `link` topic carries them.
+    pub fn report(&self) -> Link {
+        let (s, d, i) = (&self.stats, self.decoder.stats(), &self.info);
+        let [major, minor, patch] = i.firmware_version.map(u32::from);
+        let q = |q: f64| {
+            if self.turnaround.is_empty() {
+                0
+            } else {
+                self.turnaround.value_at_quantile(q)
+            }
+        };
+        let latest = self.latest.as_ref();
+        Link {
+            seq: latest.map_or(0, |r| u64::from(r.seq)),
+            t_sample_ns: self.arrived_ns,
+            t_publish_ns: 0,
+            t_board_us: latest.map_or(0, |r| r.t_board_us),
+            readings: s.readings,
+            lost_never_arrived: s.gaps,
+            lost_superseded: s.skipped,
+            board_missed_drives: s.board_missed_drives,
+            host_crc_errors: u64::from(d.crc_errors),
+            host_framing_errors: u64::from(d.non_crc_errors()),
+            host_resyncs: u64::from(d.resyncs),
+            nacks: s.nacks,
+            board_crc_errors: u64::from(s.board.crc_errors),
+            board_framing_errors: u64::from(s.board.framing_errors),
+            board_drives_accepted: u64::from(s.board.drives_accepted),
+            board_drives_rejected: u64::from(s.board.drives_rejected),
+            turnaround_p50_ns: q(0.5),
+            turnaround_p999_ns: q(0.999),
+            turnaround_max_ns: if self.turnaround.is_empty() {
+                0
+            } else {
+                self.turnaround.max()
+            },
+            protocol_version: u32::from(i.protocol_version),
+            firmware_version: (major << 16) | (minor << 8) | patch,
+            board_kind: i.board_kind as u32,
+            pw_ceiling_us: u32::from(i.pw_ceiling_us),
+            link_watchdog_ms: u32::from(i.link_watchdog_ms),
+            flags: if i.board_kind == BoardKind::Silicon {
+                0
+            } else {
+                link_flags::EMULATED
+            },
+        }
     }
 
     fn handshake(&mut self) -> Result<BoardInfo, SerialError> {
@@ -327,6 +395,8 @@ impl SerialDevice {
             })?;
             self.stats = stats;
             if let Some(r) = newest {
+                self.arrived_ns = fes_shared::clock::monotonic_ns();
+                self.stats.on_board_drive(r.seq, r.last_drive_seq);
                 self.stats.board = r.counters;
                 return Ok(r);
             }
@@ -414,7 +484,14 @@ impl Device for SerialDevice {
         let d = drive_frame(r.seq, drive, r.state, self.info.pw_ceiling_us)?;
         self.answered = true;
         self.send(&Frame::Drive(d))
-            .map_err(|e| DeviceError::Write(e.to_string()))
+            .map_err(|e| DeviceError::Write(e.to_string()))?;
+        let took = fes_shared::clock::monotonic_ns().saturating_sub(self.arrived_ns);
+        self.turnaround.saturating_record(took.max(1));
+        Ok(())
+    }
+
+    fn link_report(&self) -> Option<Link> {
+        Some(self.report())
     }
 
     /// Latches the board off with a STOP Drive answering its next Reading (the shutdown drive

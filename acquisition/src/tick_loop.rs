@@ -15,19 +15,23 @@ use fes_shared::clock::{monotonic_ns, sleep_until};
 use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, Pub, Sub};
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Command, Process, Sample};
+use fes_shared::messages::{Command, Link, Process, Sample, link_flags};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, StatusReporter};
 
 /// Time between the process being ready and tick 0, so the first tick is not late (ns).
 const START_DELAY_NS: u64 = 20_000_000;
+/// Ticks between two reports of a board's link (one second at 100 Hz).
+const LINK_REPORT_TICKS: u64 = 100;
 
 /// The loop's ports and bookkeeping, apart from the core's decisions.
 struct Ports<'a> {
     ipc: &'a Ipc,
     shutdown: &'a Shutdown,
     samples: Pub<Sample>,
+    /// The board's link statistics, when the device is a board behind one.
+    link: Option<Pub<Link>>,
     commands: Sub<Command>,
     status: StatusReporter,
     latency: Latency,
@@ -46,10 +50,15 @@ pub fn run(
     let samples = ipc.sole_publisher::<Sample>()?;
     let commands = ipc.subscriber::<Command>()?;
     let status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
+    let link = match device.link_report() {
+        Some(_) => Some(ipc.publisher::<Link>()?),
+        None => None,
+    };
     let mut ports = Ports {
         ipc: &ipc,
         shutdown,
         samples,
+        link,
         commands,
         status,
         latency: Latency::new(),
@@ -85,6 +94,12 @@ pub fn run(
     // The recording's proof that stimulation went off: one last sample with the drive left
     // applied. Best effort: after an IPC failure there may be nobody to send it to.
     let final_sent = ports.samples.publish(core.final_sample(stopped_at));
+    if let (Some(link), Some(mut report)) = (&ports.link, device.link_report()) {
+        report.flags |= link_flags::FINAL;
+        if let Err(e) = link.publish(report) {
+            warn!("could not publish the link's final report: {e}");
+        }
+    }
     let result = match result {
         Ok(r) => r,
         Err(panic) => {
@@ -192,6 +207,11 @@ fn tick_until_stopped(
         c.ticks = k + 1;
         c.interlock_trips = core.interlock().trips();
         ports.status.tick(now, &ports.counters, &ports.latency)?;
+        if k % LINK_REPORT_TICKS == 0
+            && let (Some(link), Some(report)) = (&ports.link, device.link_report())
+        {
+            link.publish(report)?;
+        }
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
+mod board;
 mod session;
 mod summary;
 mod supervisor;
@@ -29,6 +30,21 @@ pub struct Args {
     /// Directory holding the fes-* binaries [default: the directory of fes-launch]
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// Run against a board over the serial link instead of the config's device: `sim` starts
+    /// fes-board-sim (the board emulated on this PC), `qemu` the real firmware under QEMU. The
+    /// board starts first and stops last; its event log is written beside the recording as
+    /// `<session>.board.jsonl`. A board of your own: set device.source = "serial" and
+    /// device.serial.path in the config instead.
+    #[arg(long, value_enum)]
+    pub board: Option<board::BoardChoice>,
+    #[command(flatten)]
+    pub board_faults: board::BoardFaults,
+    /// With --board qemu: the qemu-system-arm binary (launch.sh passes target/qemu/qemu-system-arm).
+    #[arg(long)]
+    pub qemu: Option<PathBuf>,
+    /// With --board qemu: the firmware ELF (launch.sh passes the release build in firmware/target).
+    #[arg(long)]
+    pub firmware: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {

@@ -10,10 +10,11 @@ use tracing::{error, info, warn};
 
 use fes_shared::ipc::{Ipc, Sub, iceoryx_config};
 use fes_shared::latency::{Hop, Percentiles};
-use fes_shared::messages::{Calibration, Process, Status, status_flags};
+use fes_shared::messages::{Calibration, Link, Process, Status, status_flags};
 use fes_shared::shutdown::Shutdown;
 
 use crate::Args;
+use crate::board::{Board, BoardSpec};
 use crate::summary::Summary;
 use crate::supervisor::{Managed, READY_TIMEOUT, binary};
 
@@ -38,8 +39,11 @@ const PROGRESS_PERIOD: Duration = Duration::from_secs(10);
 pub struct Monitor {
     statuses: Sub<Status>,
     calibrations: Sub<Calibration>,
+    links: Sub<Link>,
     pub latest: HashMap<Process, Status>,
     pub calibration: Option<Calibration>,
+    /// Acquisition's latest report of the board's link (sessions on a board only).
+    pub link: Option<Link>,
 }
 
 impl Monitor {
@@ -51,6 +55,9 @@ impl Monitor {
         }
         while let Ok(Some(c)) = self.calibrations.try_recv() {
             self.calibration = Some(c);
+        }
+        while let Ok(Some(l)) = self.links.try_recv() {
+            self.link = Some(l);
         }
     }
 
@@ -217,13 +224,17 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("create {}", args.out.display()))?;
     let session_id = format!("{}-{ns}", utc_stamp());
     let recording = args.out.join(format!("{session_id}.mcap"));
+    // The board first: every process after it talks to it (docs/board.md).
+    let mut board = start_board(args, &cfg, &bins, &session_id)?;
 
     let ipc = Ipc::open("launcher", &ns)?;
     let mut monitor = Monitor {
         statuses: ipc.polled_subscriber::<Status>()?,
         calibrations: ipc.polled_subscriber::<Calibration>()?,
+        links: ipc.polled_subscriber::<Link>()?,
         latest: HashMap::new(),
         calibration: None,
+        link: None,
     };
 
     // Every process sees the same config: the file plus the launcher's overrides.
@@ -235,12 +246,19 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         "--log-level".into(),
         args.common.log_level.clone(),
         "--source".into(),
-        cfg.device.source.clone(),
+        if board.is_some() {
+            "serial".to_string()
+        } else {
+            cfg.device.source.clone()
+        },
     ];
+    if let Some(b) = &board {
+        common.extend(["--serial-path".into(), b.pty.clone()]);
+    }
     if let Some(pace) = args.common.replay_pace {
         common.extend(["--replay-pace".into(), format!("{pace:?}").to_lowercase()]);
     }
-    let replay = cfg.device.replay_file().is_some();
+    let replay = board.is_none() && cfg.device.replay_file().is_some();
     info!(
         "session {session_id}: config {}, recording {}",
         args.common.config.display(),
@@ -307,6 +325,10 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
             failure = Some(format!("{} exited unexpectedly ({})", c.0.name(), c.1));
             break;
         }
+        if let Some(st) = board.as_mut().and_then(Board::poll) {
+            failure = Some(format!("the board exited unexpectedly ({st})"));
+            break;
+        }
         if Instant::now() >= next_progress {
             progress(&monitor, start.elapsed());
             next_progress += PROGRESS_PERIOD;
@@ -331,6 +353,18 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         }
     }
     monitor.drain();
+    // The board last, after the recorder: a real board is never stopped by the PC.
+    if let Some(b) = &mut board {
+        let st = b.stop();
+        if b.killed {
+            warn!(
+                "{} did not stop within the timeout and was killed",
+                b.name()
+            );
+        } else if !b.clean() {
+            warn!("{} exited with {st}", b.name());
+        }
+    }
     let summary = Summary::new(
         &cfg,
         &session_id,
@@ -339,7 +373,8 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         &children,
         &recording,
         failure.as_deref(),
-    );
+    )
+    .with_board(board.as_ref());
     drop(monitor);
     drop(ipc);
     remove_namespace_leftovers(&ns);
@@ -351,6 +386,42 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         warn!("could not write {}: {e}", summary_path.display());
     }
     Ok(summary.ok())
+}
+
+/// Starts the board `--board` asks for, if any.
+fn start_board(
+    args: &Args,
+    cfg: &fes_shared::config::Config,
+    bins: &Path,
+    session_id: &str,
+) -> anyhow::Result<Option<Board>> {
+    let Some(choice) = args.board else {
+        if args.board_faults != crate::board::BoardFaults::default() {
+            bail!(
+                "--board-drop, --board-corrupt, --board-delay-ms and --board-silent-after need --board sim"
+            );
+        }
+        return Ok(None);
+    };
+    let spec = BoardSpec {
+        choice,
+        bin_dir: bins,
+        config: &args.common.config,
+        seed: cfg.session.seed,
+        event_log: args.out.join(format!("{session_id}.board.jsonl")),
+        faults: &args.board_faults,
+        qemu: args.qemu.as_deref(),
+        firmware: args.firmware.as_deref(),
+    };
+    let board = Board::start(&spec).context("start the board")?;
+    info!(
+        "{} started (pid {}) on {}; its event log: {}",
+        board.name(),
+        board.pid(),
+        board.pty,
+        board.event_log.display()
+    );
+    Ok(Some(board))
 }
 
 /// Size of a file in MiB, if it exists.

@@ -6,8 +6,9 @@ use std::time::Duration;
 
 use fes_shared::config::{Config, TICK_S};
 use fes_shared::latency::{Hop, Percentiles};
-use fes_shared::messages::{Calibration, Process, Status, status_flags};
+use fes_shared::messages::{Calibration, Link, Process, Status, link_flags, status_flags};
 
+use crate::board::Board;
 use crate::session::{Monitor, size_mib};
 use crate::supervisor::Managed;
 
@@ -20,6 +21,9 @@ pub struct Summary {
     calibration: Option<Calibration>,
     stimulations_per_cycle: usize,
     recording: PathBuf,
+    /// The board's name, event log and whether it stopped cleanly, with `--board`.
+    board: Option<(String, PathBuf, bool)>,
+    link: Option<Link>,
     failure: Option<String>,
 }
 
@@ -60,13 +64,23 @@ impl Summary {
             calibration: monitor.calibration,
             stimulations_per_cycle: cfg.protocol.peaks_us.len(),
             recording: recording.into(),
+            board: None,
+            link: monitor.link,
             failure: failure.map(str::to_owned),
         }
     }
 
+    /// The session ran on `board` (`--board`): its log and how it stopped.
+    pub fn with_board(mut self, board: Option<&Board>) -> Self {
+        self.board = board.map(|b| (b.name().to_string(), b.event_log.clone(), b.clean()));
+        self
+    }
+
     /// Every process started, stopped on request with status 0, and sent its final status.
     pub fn ok(&self) -> bool {
-        self.failure.is_none() && self.finals.iter().all(|f| f.3)
+        self.failure.is_none()
+            && self.finals.iter().all(|f| f.3)
+            && self.board.as_ref().is_none_or(|b| b.2)
     }
 
     fn status(&self, p: Process) -> Option<&Status> {
@@ -176,6 +190,17 @@ impl Summary {
                 let _ = writeln!(s, "recording        {} ({size})", self.recording.display());
             }
         }
+        if let Some(l) = &self.link {
+            link_lines(&mut s, l);
+        }
+        if let Some((name, log, _)) = &self.board {
+            let lines = std::fs::read_to_string(log).map_or(0, |t| t.lines().count());
+            let _ = writeln!(
+                s,
+                "board log        {} ({name}, {lines} pulse-width changes)",
+                log.display()
+            );
+        }
         let rt: Vec<String> = self
             .finals
             .iter()
@@ -213,4 +238,50 @@ impl Summary {
         );
         s
     }
+}
+
+/// The board and its link, from acquisition's last report.
+fn link_lines(s: &mut String, l: &Link) {
+    let kind = fes_link::BoardKind::from_u8(l.board_kind as u8)
+        .map_or(format!("kind {}", l.board_kind), |k| format!("{k:?}"));
+    let _ = writeln!(
+        s,
+        "board            {kind}, firmware {}, protocol {}; pw ceiling {} us, link watchdog {} ms{}",
+        l.firmware(),
+        l.protocol_version,
+        l.pw_ceiling_us,
+        l.link_watchdog_ms,
+        if l.flags & link_flags::FINAL != 0 {
+            ""
+        } else {
+            " (no final report: acquisition did not stop cleanly)"
+        }
+    );
+    let _ = writeln!(
+        s,
+        "link             {} readings, {} lost ({} never arrived, {} superseded), {} ticks the board ran without a fresh drive",
+        l.readings,
+        l.lost(),
+        l.lost_never_arrived,
+        l.lost_superseded,
+        l.board_missed_drives
+    );
+    let _ = writeln!(
+        s,
+        "link errors      host: {} CRC, {} framing, {} resyncs; board: {} CRC, {} framing, {} drives rejected, {} nacks",
+        l.host_crc_errors,
+        l.host_framing_errors,
+        l.host_resyncs,
+        l.board_crc_errors,
+        l.board_framing_errors,
+        l.board_drives_rejected,
+        l.nacks
+    );
+    let _ = writeln!(
+        s,
+        "link turnaround  p50 {:.0} us, p99.9 {:.0} us, max {:.0} us (reading in to drive out, on this PC)",
+        l.turnaround_p50_ns as f64 / 1e3,
+        l.turnaround_p999_ns as f64 / 1e3,
+        l.turnaround_max_ns as f64 / 1e3
+    );
 }

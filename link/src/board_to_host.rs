@@ -18,7 +18,8 @@ pub enum BoardKind {
 }
 
 impl BoardKind {
-    fn from_u8(v: u8) -> Option<Self> {
+    /// The kind with this wire value, if there is one.
+    pub fn from_u8(v: u8) -> Option<Self> {
         match v {
             0 => Some(Self::Silicon),
             1 => Some(Self::QemuEmulation),

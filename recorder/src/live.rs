@@ -14,7 +14,9 @@ use fes_shared::clock::{NS_PER_MS, monotonic_ns, sleep_until, wall_offset_ns};
 use fes_shared::config::Config;
 use fes_shared::ipc::{Ipc, Sub};
 use fes_shared::latency::{Hop, Latency};
-use fes_shared::messages::{Calibration, Command, Estimate, Message, Process, Sample, Status};
+use fes_shared::messages::{
+    Calibration, Command, Estimate, Link, Message, Process, Sample, Status, link_flags,
+};
 use fes_shared::rt::RtReport;
 use fes_shared::shutdown::Shutdown;
 use fes_shared::status::{Counters, StatusReporter};
@@ -51,19 +53,23 @@ struct Topics {
     command: Topic<Command>,
     calibration: Topic<Calibration>,
     status: Topic<Status>,
+    link: Topic<Link>,
     hops: HopHistograms,
     last_calibration: Option<Calibration>,
+    last_link: Option<Link>,
 }
 
 impl Topics {
     fn drain(&mut self, rec: &mut Recording) -> anyhow::Result<u64> {
         let hops = &mut self.hops;
         let last = &mut self.last_calibration;
+        let last_link = &mut self.last_link;
         Ok(self.sample.drain(rec, |m| hops.sample(m))?
             + self.estimate.drain(rec, |m| hops.estimate(m))?
             + self.command.drain(rec, |m| hops.command(m))?
             + self.calibration.drain(rec, |m| *last = Some(*m))?
-            + self.status.drain(rec, |_| {})?)
+            + self.status.drain(rec, |_| {})?
+            + self.link.drain(rec, |m| *last_link = Some(*m))?)
     }
 
     /// What the recorder got per topic, and what it never saw.
@@ -79,9 +85,10 @@ impl Topics {
             ("command", self.command.ch.written(), self.command.ch.gaps()),
             ("calibration", self.calibration.ch.written(), 0),
             ("status", self.status.ch.written(), 0),
+            ("link", self.link.ch.written(), 0),
         ] {
             m.insert(format!("{topic}_written"), written.to_string());
-            if topic != "calibration" && topic != "status" {
+            if !matches!(topic, "calibration" | "status" | "link") {
                 m.insert(format!("{topic}_missing"), gaps.to_string());
             }
         }
@@ -121,6 +128,46 @@ impl Topics {
     }
 }
 
+/// The board and its link at the end of the session (metadata `board`), from acquisition's last
+/// `link` report; `final` says whether that was its report after stopping.
+fn board_metadata(l: &Link) -> BTreeMap<String, String> {
+    let kind = match fes_link::BoardKind::from_u8(l.board_kind as u8) {
+        Some(k) => format!("{k:?}"),
+        None => format!("unknown ({})", l.board_kind),
+    };
+    let mut m = BTreeMap::from([
+        ("board_kind".to_string(), kind),
+        ("firmware_version".into(), l.firmware()),
+        ("protocol_version".into(), l.protocol_version.to_string()),
+        ("pw_ceiling_us".into(), l.pw_ceiling_us.to_string()),
+        ("link_watchdog_ms".into(), l.link_watchdog_ms.to_string()),
+        (
+            "final".into(),
+            (l.flags & link_flags::FINAL != 0).to_string(),
+        ),
+    ]);
+    for (k, v) in [
+        ("readings", l.readings),
+        ("lost_never_arrived", l.lost_never_arrived),
+        ("lost_superseded", l.lost_superseded),
+        ("board_missed_drives", l.board_missed_drives),
+        ("host_crc_errors", l.host_crc_errors),
+        ("host_framing_errors", l.host_framing_errors),
+        ("host_resyncs", l.host_resyncs),
+        ("nacks", l.nacks),
+        ("board_crc_errors", l.board_crc_errors),
+        ("board_framing_errors", l.board_framing_errors),
+        ("board_drives_accepted", l.board_drives_accepted),
+        ("board_drives_rejected", l.board_drives_rejected),
+        ("turnaround_p50_ns", l.turnaround_p50_ns),
+        ("turnaround_p999_ns", l.turnaround_p999_ns),
+        ("turnaround_max_ns", l.turnaround_max_ns),
+    ] {
+        m.insert(k.to_string(), v.to_string());
+    }
+    m
+}
+
 fn session_metadata(cfg: &Config) -> BTreeMap<String, String> {
     BTreeMap::from([
         ("subject_id".into(), cfg.session.subject_id.clone()),
@@ -148,8 +195,10 @@ pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> a
         command: Topic::open(&ipc, &mut rec)?,
         calibration: Topic::open(&ipc, &mut rec)?,
         status: Topic::open(&ipc, &mut rec)?,
+        link: Topic::open(&ipc, &mut rec)?,
         hops: HopHistograms::default(),
         last_calibration: None,
+        last_link: None,
     };
     rec.flush()?;
     let mut status = StatusReporter::new(&ipc, Process::Recorder, rt)?;
@@ -189,6 +238,9 @@ pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> a
     let now = (monotonic_ns() as i64 + wall_offset_ns()).max(0) as u64;
     topics.attach(&mut rec, now)?;
     rec.metadata("recorder", topics.stats())?;
+    if let Some(l) = &topics.last_link {
+        rec.metadata("board", board_metadata(l))?;
+    }
     rec.finish()?;
     info!(
         "finished {}: {}; {} missing upstream",

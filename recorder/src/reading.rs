@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use mcap::records::Record;
 
 use fes_shared::messages::{
-    Calibration, Command, Estimate, Message, Process, Sample, Status, status_flags,
+    Calibration, Command, Estimate, Link, Message, Process, Sample, Status, status_flags,
 };
 
 use crate::chunk_check::{BadChunk, checked_records, first_bad_chunk};
@@ -79,6 +79,8 @@ pub struct SessionLog {
     pub commands: Vec<Command>,
     pub calibrations: Vec<Calibration>,
     pub statuses: Vec<Status>,
+    /// The board's link reports (sessions on a board only).
+    pub links: Vec<Link>,
     /// Metadata records by name (`session`, `config`, `recorder`, ...).
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     pub attachments: Vec<Attachment>,
@@ -94,6 +96,7 @@ enum Slot {
     Command,
     Calibration,
     Status,
+    Link,
     /// A channel outside `/fes/` (another tool added it): skipped.
     Other,
 }
@@ -235,6 +238,9 @@ impl SessionLog {
                     } else if topic == topic_of::<Status>() {
                         check_schema::<Status>(path, topic, schema)?;
                         Slot::Status
+                    } else if topic == topic_of::<Link>() {
+                        check_schema::<Link>(path, topic, schema)?;
+                        Slot::Link
                     } else {
                         Slot::Other
                     };
@@ -269,6 +275,7 @@ impl SessionLog {
                         Slot::Command => push(path, topic, i, d, &mut log.commands)?,
                         Slot::Calibration => push(path, topic, i, d, &mut log.calibrations)?,
                         Slot::Status => push(path, topic, i, d, &mut log.statuses)?,
+                        Slot::Link => push(path, topic, i, d, &mut log.links)?,
                         Slot::Other => {}
                     }
                 }

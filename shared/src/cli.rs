@@ -15,9 +15,12 @@ pub struct CommonArgs {
     /// Log level: error, warn, info, debug or trace.
     #[arg(long, default_value = "info")]
     pub log_level: String,
-    /// Device source, overriding device.source: `virtual` or `replay:<file.mcap>`.
+    /// Device source, overriding device.source: `virtual`, `serial` or `replay:<file.mcap>`.
     #[arg(long)]
     pub source: Option<String>,
+    /// The board's serial port or pty, overriding device.serial.path.
+    #[arg(long)]
+    pub serial_path: Option<String>,
     /// Replay pace, overriding device.replay_pace.
     #[arg(long, value_enum)]
     pub replay_pace: Option<crate::config::ReplayPace>,
@@ -38,6 +41,9 @@ impl CommonArgs {
         }
         if let Some(source) = &self.source {
             cfg.device.source = source.clone();
+        }
+        if let Some(path) = &self.serial_path {
+            cfg.device.serial.path = path.clone();
         }
         if let Some(pace) = self.replay_pace {
             cfg.device.replay_pace = pace;

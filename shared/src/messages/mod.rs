@@ -16,11 +16,13 @@
 //!
 //! The latency of any hop is then a subtraction of two stamps.
 
+mod acquisition_link;
 mod acquisition_to_all;
 mod controller_to_acquisition;
 mod estimator_to_controller;
 mod every_process_to_launcher;
 
+pub use acquisition_link::{Link, link_flags};
 pub use acquisition_to_all::{Sample, sample_flags};
 pub use controller_to_acquisition::{Command, Mode, command_flags};
 pub use estimator_to_controller::{Calibration, Estimate, estimate_flags};
@@ -141,6 +143,7 @@ mod tests {
         check_schema::<Command>();
         check_schema::<Calibration>();
         check_schema::<Status>();
+        check_schema::<Link>();
     }
 
     #[test]

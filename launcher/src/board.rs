@@ -1,0 +1,306 @@
+//! The board a session runs against when `--board` is given: `fes-board-sim` (the board
+//! emulated on the PC) or QEMU running the real firmware. Both show up as a pseudo-terminal that
+//! acquisition opens as `device.serial.path`, and both write the board's event log beside the
+//! recording as `<session>.board.jsonl`.
+//!
+//! The board starts before every other process and stops after all of them: a real board is
+//! never stopped by the PC, so everything the session does (acquisition's STOP, or acquisition
+//! dying and the board's own watchdog acting) happens while the board runs and is in its log.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use rustix::process::{Pid, Signal, kill_process};
+
+/// How long a board may take to offer its pty (QEMU loads the firmware first).
+const PTY_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a board may take to stop after SIGTERM before it is killed.
+const STOP_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Which board `--board` asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BoardChoice {
+    /// fes-board-sim: the board's safety core over the virtual subject, in real time on a pty.
+    Sim,
+    /// The real firmware (thumbv7em ELF) under QEMU's netduinoplus2 (STM32F405).
+    Qemu,
+}
+
+/// Fault injection of the emulated board (fes-board-sim's options of the same names).
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct BoardFaults {
+    /// With --board sim: probability that a frame the board sends is dropped.
+    #[arg(long, value_name = "P")]
+    pub board_drop: Option<f64>,
+    /// With --board sim: probability that a bit of a frame the board sends is flipped.
+    #[arg(long, value_name = "P")]
+    pub board_corrupt: Option<f64>,
+    /// With --board sim: hold every frame the board sends this long (ms).
+    #[arg(long, value_name = "MS")]
+    pub board_delay_ms: Option<u64>,
+    /// With --board sim: the board sends nothing after this many seconds (its watchdog still
+    /// runs; acquisition stops the session when the Readings stop).
+    #[arg(long, value_name = "S")]
+    pub board_silent_after: Option<f64>,
+}
+
+impl BoardFaults {
+    fn args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        if let Some(p) = self.board_drop {
+            a.extend(["--drop".to_string(), p.to_string()]);
+        }
+        if let Some(p) = self.board_corrupt {
+            a.extend(["--corrupt".to_string(), p.to_string()]);
+        }
+        if let Some(ms) = self.board_delay_ms {
+            a.extend(["--delay-ms".to_string(), ms.to_string()]);
+        }
+        if let Some(s) = self.board_silent_after {
+            a.extend(["--silent-after".to_string(), s.to_string()]);
+        }
+        a
+    }
+}
+
+/// Everything needed to start the chosen board.
+#[derive(Debug)]
+pub struct BoardSpec<'a> {
+    pub choice: BoardChoice,
+    pub bin_dir: &'a Path,
+    pub config: &'a Path,
+    pub seed: u64,
+    pub event_log: PathBuf,
+    pub faults: &'a BoardFaults,
+    pub qemu: Option<&'a Path>,
+    pub firmware: Option<&'a Path>,
+}
+
+/// A running board: its process, its pty, its event log.
+#[derive(Debug)]
+pub struct Board {
+    pub choice: BoardChoice,
+    child: Child,
+    pub pty: String,
+    pub event_log: PathBuf,
+    pub exit: Option<ExitStatus>,
+    pub killed: bool,
+}
+
+impl Board {
+    /// Starts the board and waits until it names its pty.
+    pub fn start(spec: &BoardSpec) -> anyhow::Result<Self> {
+        let faulty = !spec.faults.args().is_empty();
+        let mut child = match spec.choice {
+            BoardChoice::Sim => {
+                let bin = spec.bin_dir.join("fes-board-sim");
+                if !bin.is_file() {
+                    bail!(
+                        "{} is missing: build with `cargo build --release --workspace`",
+                        bin.display()
+                    );
+                }
+                spawn(
+                    Command::new(&bin)
+                        .arg("--config")
+                        .arg(spec.config)
+                        .args(["--seed", &spec.seed.to_string()])
+                        .arg("--event-log")
+                        .arg(&spec.event_log)
+                        .args(spec.faults.args())
+                        .stdout(Stdio::piped()),
+                )?
+            }
+            BoardChoice::Qemu => {
+                if faulty {
+                    bail!(
+                        "--board-drop, --board-corrupt, --board-delay-ms and --board-silent-after need --board sim"
+                    );
+                }
+                let qemu = spec.qemu.context(
+                    "--board qemu needs --qemu (launch.sh passes target/qemu/qemu-system-arm)",
+                )?;
+                let elf = spec
+                    .firmware
+                    .context("--board qemu needs --firmware (launch.sh passes the release ELF)")?;
+                for (what, p, how) in [
+                    ("QEMU", qemu, "run firmware/qemu/fetch.sh"),
+                    ("the firmware", elf, "cd firmware && cargo build --release"),
+                ] {
+                    if !p.is_file() {
+                        bail!("{what} is missing at {}: {how}", p.display());
+                    }
+                }
+                // USART1 is the link (a pty), USART2 the event log (a file): firmware/qemu/run.sh.
+                spawn(
+                    Command::new(qemu)
+                        .args([
+                            "-M",
+                            "netduinoplus2",
+                            "-nographic",
+                            "-monitor",
+                            "none",
+                            "-kernel",
+                        ])
+                        .arg(elf)
+                        .args(["-serial", "pty", "-serial"])
+                        .arg(format!("file:{}", spec.event_log.display()))
+                        .stdout(Stdio::piped()),
+                )?
+            }
+        };
+        let pty = match wait_for_pty(&mut child) {
+            Ok(p) => p,
+            Err(e) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                return Err(e);
+            }
+        };
+        Ok(Self {
+            choice: spec.choice,
+            child,
+            pty,
+            event_log: spec.event_log.clone(),
+            exit: None,
+            killed: false,
+        })
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    pub fn name(&self) -> &'static str {
+        match self.choice {
+            BoardChoice::Sim => "board (fes-board-sim)",
+            BoardChoice::Qemu => "board (QEMU)",
+        }
+    }
+
+    /// Exit status if it has ended (reaps it).
+    pub fn poll(&mut self) -> Option<ExitStatus> {
+        if self.exit.is_none() {
+            self.exit = self.child.try_wait().ok().flatten();
+        }
+        self.exit
+    }
+
+    /// SIGTERM by PID, then waits, then SIGKILL.
+    pub fn stop(&mut self) -> ExitStatus {
+        if self.poll().is_none()
+            && let Some(pid) = Pid::from_raw(self.child.id() as i32)
+        {
+            let _ = kill_process(pid, Signal::TERM);
+        }
+        let start = Instant::now();
+        loop {
+            if let Some(st) = self.poll() {
+                return st;
+            }
+            if start.elapsed() > STOP_TIMEOUT {
+                self.killed = true;
+                let _ = self.child.kill();
+                let st = self.child.wait().expect("wait for a killed board");
+                self.exit = Some(st);
+                return st;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    /// Stopped on request and ended by itself. QEMU ends on SIGTERM with the signal, which is
+    /// how it stops: only a kill after the timeout is unclean for it.
+    pub fn clean(&self) -> bool {
+        !self.killed
+            && self.exit.is_some_and(|s| match self.choice {
+                BoardChoice::Sim => s.success(),
+                BoardChoice::Qemu => true,
+            })
+    }
+}
+
+impl Drop for Board {
+    fn drop(&mut self) {
+        if self.poll().is_none() {
+            self.stop();
+        }
+    }
+}
+
+fn spawn(cmd: &mut Command) -> anyhow::Result<Child> {
+    use std::os::unix::process::CommandExt;
+    // Its own process group: a Ctrl-C in the terminal reaches only the launcher, which stops
+    // the board last.
+    cmd.process_group(0)
+        .spawn()
+        .with_context(|| format!("start {:?}", cmd.get_program()))
+}
+
+/// The pty the board names on stdout: `pty /dev/pts/N` (fes-board-sim's first line) or
+/// `char device redirected to /dev/pts/N (label serial0)` (QEMU 7.2). The rest of the stream is
+/// passed on to the launcher's stderr.
+fn wait_for_pty(child: &mut Child) -> anyhow::Result<String> {
+    let stream = child.stdout.take().expect("piped stdout");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut sent = false;
+        for line in BufReader::new(stream).lines() {
+            let Ok(line) = line else { break };
+            if !sent && let Some(pty) = pty_in(&line) {
+                let _ = tx.send(pty);
+                sent = true;
+            } else {
+                eprintln!("board: {line}");
+            }
+        }
+    });
+    match rx.recv_timeout(PTY_TIMEOUT) {
+        Ok(pty) => Ok(pty),
+        Err(_) => {
+            let status = child.try_wait().ok().flatten();
+            match status {
+                Some(st) => bail!("the board exited before it named its pty ({st})"),
+                None => bail!("the board named no pty within {} s", PTY_TIMEOUT.as_secs()),
+            }
+        }
+    }
+}
+
+/// The pty path in one line of a board's output, if it names one.
+fn pty_in(line: &str) -> Option<String> {
+    if let Some(p) = line.strip_prefix("pty ") {
+        return Some(p.trim().to_string());
+    }
+    let rest = line.split("char device redirected to ").nth(1)?;
+    rest.split_whitespace().next().map(str::to_string)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_pty_is_found_in_both_boards_words() {
+        assert_eq!(pty_in("pty /dev/pts/7"), Some("/dev/pts/7".into()));
+        assert_eq!(
+            pty_in("char device redirected to /dev/pts/3 (label serial0)"),
+            Some("/dev/pts/3".into())
+        );
+        assert_eq!(pty_in("fes-board-sim: shutdown at board time 5 ms"), None);
+    }
+
+    #[test]
+    fn fault_options_become_the_emulators_options() {
+        let f = BoardFaults {
+            board_drop: Some(0.1),
+            board_silent_after: Some(2.5),
+            ..Default::default()
+        };
+        assert_eq!(f.args(), ["--drop", "0.1", "--silent-after", "2.5"]);
+    }
+}
