@@ -14,6 +14,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
+use fes_shared::shutdown::SUPERVISOR_ENV;
 use rustix::process::{Pid, Signal, kill_process};
 
 /// How long a board may take to offer its pty (QEMU loads the firmware first).
@@ -106,6 +107,8 @@ impl Board {
                 }
                 spawn(
                     Command::new(&bin)
+                        // It stops (pulse width 0, a shutdown line) if the launcher dies.
+                        .env(SUPERVISOR_ENV, std::process::id().to_string())
                         .arg("--config")
                         .arg(spec.config)
                         .args(["--seed", &spec.seed.to_string()])
@@ -137,7 +140,7 @@ impl Board {
                 }
                 // USART1 is the link (a pty), USART2 the event log (a file): firmware/qemu/run.sh.
                 spawn(
-                    Command::new(qemu)
+                    crate::parent_death::terminate_with_parent(&mut Command::new(qemu))
                         .args([
                             "-M",
                             "netduinoplus2",

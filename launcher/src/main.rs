@@ -10,6 +10,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 mod board;
+mod parent_death;
 mod session;
 mod summary;
 mod supervisor;

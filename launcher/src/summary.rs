@@ -119,11 +119,15 @@ impl Summary {
                     "end-to-end       {}",
                     Percentiles::from_status(acq, Hop::EndToEnd)
                 );
-                let _ = writeln!(
-                    s,
-                    "tick jitter      {}",
-                    Percentiles::from_status(acq, Hop::TickJitter)
-                );
+                let jitter = Percentiles::from_status(acq, Hop::TickJitter);
+                if jitter.count == 0 && self.link.is_some() {
+                    let _ = writeln!(
+                        s,
+                        "tick jitter      none here: the board's Readings pace the ticks"
+                    );
+                } else {
+                    let _ = writeln!(s, "tick jitter      {jitter}");
+                }
             }
             None => {
                 let _ = writeln!(s, "acquisition      no status received");

@@ -423,3 +423,32 @@ pub fn report(recording: &Path, out: &Path) {
         String::from_utf8_lossy(&run.stderr)
     );
 }
+
+/// One line of a board's event log (docs/board.md): a change of the pulse width it applies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoardEvent {
+    pub t_board_us: u64,
+    pub pw_us: f64,
+    /// `command`, `watchdog`, `limit`, `fault` or `shutdown`.
+    pub reason: String,
+    /// Board time of the last valid Drive, on watchdog lines.
+    pub last_drive_us: Option<u64>,
+}
+
+/// Every line of a board's event log; panics on a line that is not one (the log is a contract).
+pub fn board_events(path: &Path) -> Vec<BoardEvent> {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    text.lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l)
+                .unwrap_or_else(|e| panic!("{}: not JSON ({e}): {l}", path.display()));
+            let field = |k: &str| v.get(k).unwrap_or_else(|| panic!("no {k} in {l}"));
+            BoardEvent {
+                t_board_us: field("t_board_us").as_u64().expect("t_board_us"),
+                pw_us: field("pw_us").as_f64().expect("pw_us"),
+                reason: field("reason").as_str().expect("reason").to_string(),
+                last_drive_us: v.get("last_drive_us").and_then(serde_json::Value::as_u64),
+            }
+        })
+        .collect()
+}

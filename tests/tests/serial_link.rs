@@ -49,17 +49,9 @@ impl BoardSim {
 
     /// (t_board_us, pw_us, reason, last_drive_us) of every event line.
     fn events(&self) -> Vec<(u64, f64, String, Option<u64>)> {
-        let text = std::fs::read_to_string(&self.event_log).unwrap_or_default();
-        text.lines()
-            .map(|l| {
-                let v: serde_json::Value = serde_json::from_str(l).unwrap();
-                (
-                    v["t_board_us"].as_u64().unwrap(),
-                    v["pw_us"].as_f64().unwrap(),
-                    v["reason"].as_str().unwrap().to_string(),
-                    v["last_drive_us"].as_u64(),
-                )
-            })
+        fes_tests::board_events(&self.event_log)
+            .into_iter()
+            .map(|e| (e.t_board_us, e.pw_us, e.reason, e.last_drive_us))
             .collect()
     }
 }
