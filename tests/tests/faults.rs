@@ -254,11 +254,7 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
         if let Some(t_off) = t_off {
             // What a slow stop looked like, for the person reading a failure.
             let slow = t_off - t_kill > WATCHDOG_NS + SLACK_NS;
-            let last_cmd = obs
-                .seen_commands
-                .iter()
-                .filter(|c| c.t_publish_ns < t_kill)
-                .last();
+            let last_cmd = obs.seen_commands.iter().rfind(|c| c.t_publish_ns < t_kill);
             let ticks: Vec<String> = obs
                 .seen
                 .iter()
