@@ -272,6 +272,32 @@ impl SerialDevice {
         }
     }
 
+    /// One round trip over the link: a Hello out, its BoardInfo back (ns of the monotonic
+    /// clock, from before the write to after the decode). A Hello resets the board to Unarmed at
+    /// pulse width 0, so this is for measuring the link outside a session (`fes-bench link`).
+    pub fn round_trip(&mut self, nonce: u32) -> Result<u64, SerialError> {
+        let t0 = fes_shared::clock::monotonic_ns();
+        self.send(&Frame::Hello(Hello {
+            protocol_version: PROTOCOL_VERSION,
+            host_version: host_version(),
+            nonce,
+        }))?;
+        let until = Instant::now() + HANDSHAKE_TIMEOUT;
+        loop {
+            let mut back = false;
+            self.drain(|f| back |= matches!(f, Frame::BoardInfo(i) if i.nonce == nonce))?;
+            if back {
+                return Ok(fes_shared::clock::monotonic_ns() - t0);
+            }
+            if Instant::now() >= until {
+                return Err(SerialError::NoAnswer {
+                    path: self.path.clone(),
+                });
+            }
+            self.wait_readable(until)?;
+        }
+    }
+
     fn handshake(&mut self) -> Result<BoardInfo, SerialError> {
         // A lone delimiter ends whatever partial frame the board holds.
         self.send_bytes(&[0])?;

@@ -28,11 +28,12 @@ use fes_tests::{Namespace, read_recording};
 
 mod assist;
 mod chain;
+mod link;
 
 #[derive(Debug, Parser)]
 #[command(
     version,
-    about = "Benchmarks of the FES system: pipeline latency beside a raw iceoryx2 baseline, and the assist controller in closed loop"
+    about = "Benchmarks of the FES system: pipeline latency beside a raw iceoryx2 baseline, the assist controller in closed loop, the serial link beside a raw pty echo"
 )]
 struct Args {
     #[command(subcommand)]
@@ -86,6 +87,22 @@ enum Cmd {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The serial link's round trip (a Hello out, its BoardInfo back) with the emulated board,
+    /// and with the firmware under QEMU if given, beside a raw pty echo in the same run.
+    Link {
+        /// Round trips per row.
+        #[arg(long, default_value_t = 2000)]
+        pings: u64,
+        /// qemu-system-arm (firmware/qemu/fetch.sh puts it in target/qemu/); needs --firmware.
+        #[arg(long, requires = "firmware")]
+        qemu: Option<PathBuf>,
+        /// The firmware ELF (firmware/target/thumbv7em-none-eabihf/release/fes-firmware).
+        #[arg(long, requires = "qemu")]
+        firmware: Option<PathBuf>,
+        /// Print the rows as JSON instead of a table.
         #[arg(long)]
         json: bool,
     },
@@ -592,6 +609,16 @@ fn assist_evaluation(
     Ok(())
 }
 
+fn link_benchmark(pings: u64, qemu: Option<(&Path, &Path)>, json: bool) -> anyhow::Result<()> {
+    let rows = link::run(pings, &link::own_dir()?, qemu)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else {
+        print!("{}", link::table(&rows));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let result = match Args::parse().command {
         Cmd::Latency {
@@ -611,6 +638,12 @@ fn main() -> ExitCode {
             out,
             json,
         } => assist_evaluation(&config, minutes, seed, fatigue_factor, out.as_deref(), json),
+        Cmd::Link {
+            pings,
+            qemu,
+            firmware,
+            json,
+        } => link_benchmark(pings, qemu.as_deref().zip(firmware.as_deref()), json),
         Cmd::ChainNode {
             role,
             namespace,
