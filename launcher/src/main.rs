@@ -11,6 +11,7 @@ use clap::Parser;
 
 mod board;
 mod parent_death;
+mod result;
 mod session;
 mod summary;
 mod supervisor;
@@ -25,7 +26,9 @@ pub struct Args {
     /// also ends when its file is done).
     #[arg(long)]
     pub duration: Option<f64>,
-    /// Directory for the recording and the summary (created if missing).
+    /// Directory for the session's files (created if missing): the recording `<session>.mcap`,
+    /// the summary `<session>.summary.txt`, the result for programs `<session>.json`, and with
+    /// --board the board's event log `<session>.board.jsonl`.
     #[arg(long, default_value = "recordings")]
     pub out: PathBuf,
     /// Directory holding the fes-* binaries [default: the directory of fes-launch]

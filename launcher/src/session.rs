@@ -15,7 +15,7 @@ use fes_shared::shutdown::Shutdown;
 
 use crate::Args;
 use crate::board::{Board, BoardSpec};
-use crate::summary::Summary;
+use crate::summary::{Ended, Summary};
 use crate::supervisor::{Managed, READY_TIMEOUT, binary};
 
 /// Start order: every consumer is listening before its producer starts.
@@ -367,12 +367,15 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     }
     let summary = Summary::new(
         &cfg,
-        &session_id,
-        wall,
+        &Ended {
+            session_id: &session_id,
+            started: start,
+            wall,
+            recording: &recording,
+            failure: failure.as_deref(),
+        },
         &monitor,
         &children,
-        &recording,
-        failure.as_deref(),
     )
     .with_board(board.as_ref());
     drop(monitor);
@@ -384,6 +387,14 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     let summary_path = args.out.join(format!("{session_id}.summary.txt"));
     if let Err(e) = std::fs::write(&summary_path, &text) {
         warn!("could not write {}: {e}", summary_path.display());
+    }
+    let result_path = args.out.join(format!("{session_id}.json"));
+    let result = crate::result::SessionResult::new(&summary, &summary_path);
+    let written = serde_json::to_string_pretty(&result)
+        .map_err(anyhow::Error::from)
+        .and_then(|json| Ok(std::fs::write(&result_path, json + "\n")?));
+    if let Err(e) = written {
+        warn!("could not write {}: {e:#}", result_path.display());
     }
     Ok(summary.ok())
 }

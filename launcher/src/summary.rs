@@ -2,7 +2,8 @@
 
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::process::ExitStatus;
+use std::time::{Duration, Instant};
 
 use fes_shared::config::{Config, TICK_S};
 use fes_shared::latency::{Hop, Percentiles};
@@ -12,61 +13,93 @@ use crate::board::Board;
 use crate::session::{Monitor, size_mib};
 use crate::supervisor::Managed;
 
+/// What the session loop knows when it ends.
+#[derive(Debug)]
+pub struct Ended<'a> {
+    pub session_id: &'a str,
+    /// When the last process was ready (the session's start).
+    pub started: Instant,
+    pub wall: Duration,
+    pub recording: &'a Path,
+    pub failure: Option<&'a str>,
+}
+
+/// How one process of the session ended.
+#[derive(Debug, Clone)]
+pub struct ProcessEnd {
+    pub process: Process,
+    pub pid: Option<u32>,
+    /// Its last status message (the final one after a clean stop).
+    pub status: Option<Status>,
+    /// The exit as people read it: "exit status: 0", "not started", "killed after stop timeout".
+    pub exit: String,
+    pub exit_status: Option<ExitStatus>,
+    pub killed: bool,
+    /// From the session's start to the launcher seeing it exit.
+    pub exited_after: Option<Duration>,
+    /// Stopped on request with status 0 and sent its final status.
+    pub clean: bool,
+}
+
+impl ProcessEnd {
+    fn new(p: Process, child: Option<&Managed>, status: Option<Status>, started: Instant) -> Self {
+        let exit = match child {
+            None => "not started".to_string(),
+            Some(c) if c.killed => "killed after stop timeout".to_string(),
+            Some(c) => c.exit.map_or("running".to_string(), |s| s.to_string()),
+        };
+        let clean = child.is_some_and(Managed::clean)
+            && status.is_some_and(|s| s.flags & status_flags::FINAL != 0);
+        Self {
+            process: p,
+            pid: child.map(Managed::pid),
+            status,
+            exit,
+            exit_status: child.and_then(|c| c.exit),
+            killed: child.is_some_and(|c| c.killed),
+            exited_after: child
+                .and_then(|c| c.exited_at)
+                .map(|t| t.saturating_duration_since(started)),
+            clean,
+        }
+    }
+}
+
 #[derive(Debug)]
 pub struct Summary {
-    session_id: String,
-    wall: Duration,
+    pub session_id: String,
+    pub wall: Duration,
     time_scale: f64,
-    finals: Vec<(Process, Option<Status>, String, bool)>,
-    calibration: Option<Calibration>,
+    pub ends: Vec<ProcessEnd>,
+    pub calibration: Option<Calibration>,
     stimulations_per_cycle: usize,
-    recording: PathBuf,
+    pub recording: PathBuf,
     /// The board's name, event log and whether it stopped cleanly, with `--board`.
-    board: Option<(String, PathBuf, bool)>,
-    link: Option<Link>,
-    failure: Option<String>,
+    pub board: Option<(String, PathBuf, bool)>,
+    pub link: Option<Link>,
+    pub failure: Option<String>,
 }
 
 impl Summary {
-    pub fn new(
-        cfg: &Config,
-        session_id: &str,
-        wall: Duration,
-        monitor: &Monitor,
-        children: &[Managed],
-        recording: &Path,
-        failure: Option<&str>,
-    ) -> Self {
-        let finals = Process::ALL
+    pub fn new(cfg: &Config, ended: &Ended, monitor: &Monitor, children: &[Managed]) -> Self {
+        let ends = Process::ALL
             .into_iter()
             .map(|p| {
                 let child = children.iter().find(|c| c.process == p);
-                let exit = match child {
-                    None => "not started".to_string(),
-                    Some(c) if c.killed => "killed after stop timeout".to_string(),
-                    Some(c) => c.exit.map_or("running".to_string(), |s| s.to_string()),
-                };
-                let clean = child.is_some_and(Managed::clean);
-                let st = monitor.latest.get(&p).copied();
-                (
-                    p,
-                    st,
-                    exit,
-                    clean && st.is_some_and(|s| s.flags & status_flags::FINAL != 0),
-                )
+                ProcessEnd::new(p, child, monitor.latest.get(&p).copied(), ended.started)
             })
             .collect();
         Self {
-            session_id: session_id.into(),
-            wall,
+            session_id: ended.session_id.into(),
+            wall: ended.wall,
             time_scale: cfg.device.time_scale,
-            finals,
+            ends,
             calibration: monitor.calibration,
             stimulations_per_cycle: cfg.protocol.peaks_us.len(),
-            recording: recording.into(),
+            recording: ended.recording.into(),
             board: None,
             link: monitor.link,
-            failure: failure.map(str::to_owned),
+            failure: ended.failure.map(str::to_owned),
         }
     }
 
@@ -79,15 +112,15 @@ impl Summary {
     /// Every process started, stopped on request with status 0, and sent its final status.
     pub fn ok(&self) -> bool {
         self.failure.is_none()
-            && self.finals.iter().all(|f| f.3)
+            && self.ends.iter().all(|e| e.clean)
             && self.board.as_ref().is_none_or(|b| b.2)
     }
 
     fn status(&self, p: Process) -> Option<&Status> {
-        self.finals
+        self.ends
             .iter()
-            .find(|f| f.0 == p)
-            .and_then(|f| f.1.as_ref())
+            .find(|e| e.process == p)
+            .and_then(|e| e.status.as_ref())
     }
 
     pub fn render(&self) -> String {
@@ -206,10 +239,11 @@ impl Summary {
             );
         }
         let rt: Vec<String> = self
-            .finals
+            .ends
             .iter()
-            .filter_map(|(p, st, _, _)| {
-                st.map(|st| {
+            .filter_map(|e| {
+                let p = e.process;
+                e.status.map(|st| {
                     let fifo = if st.flags & status_flags::RT_SCHED != 0 {
                         "FIFO"
                     } else {
@@ -227,9 +261,9 @@ impl Summary {
             .collect();
         let _ = writeln!(s, "scheduling       {}", rt.join(", "));
         let exits: Vec<String> = self
-            .finals
+            .ends
             .iter()
-            .map(|(p, _, e, _)| format!("{} {e}", p.name()))
+            .map(|e| format!("{} {}", e.process.name(), e.exit))
             .collect();
         let _ = writeln!(s, "processes        {}", exits.join(", "));
         if let Some(f) = &self.failure {

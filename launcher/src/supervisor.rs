@@ -21,6 +21,8 @@ pub struct Managed {
     pub process: Process,
     child: Child,
     pub exit: Option<ExitStatus>,
+    /// When the launcher saw it exit (its polls are 5 ms apart).
+    pub exited_at: Option<Instant>,
     /// It had to be killed after STOP_TIMEOUT.
     pub killed: bool,
 }
@@ -46,6 +48,7 @@ impl Managed {
             process,
             child,
             exit: None,
+            exited_at: None,
             killed: false,
         })
     }
@@ -58,6 +61,9 @@ impl Managed {
     pub fn poll(&mut self) -> Option<ExitStatus> {
         if self.exit.is_none() {
             self.exit = self.child.try_wait().ok().flatten();
+            if self.exit.is_some() {
+                self.exited_at = Some(Instant::now());
+            }
         }
         self.exit
     }
@@ -85,6 +91,7 @@ impl Managed {
                 let _ = self.child.kill();
                 let st = self.child.wait().expect("wait for a killed child");
                 self.exit = Some(st);
+                self.exited_at = Some(Instant::now());
                 return st;
             }
             idle();

@@ -99,34 +99,65 @@ pub struct Launch {
     child: Option<Child>,
     /// Readers of stdout and stderr, so that a chatty process never blocks on a full pipe.
     readers: Vec<std::thread::JoinHandle<String>>,
+    /// Where the session's files go, and the results there before it started.
+    out: PathBuf,
+    results_before: Vec<PathBuf>,
 }
 
-/// What a finished launch printed.
+/// The `<session>.json` files in `dir`.
+fn session_results(dir: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json"))
+        .collect()
+}
+
+/// What a finished launch printed, and its `<session>.json` result (none when it could not
+/// start a session).
 #[derive(Debug)]
 pub struct Finished {
     pub status: ExitStatus,
     pub stdout: String,
     pub stderr: String,
+    pub result: Option<serde_json::Value>,
 }
 
 impl Finished {
-    /// PIDs of the processes the launcher started, from its "started (pid N)" lines.
+    /// The session's result; panics with the launcher's output when it wrote none.
+    pub fn result(&self) -> &serde_json::Value {
+        self.result.as_ref().unwrap_or_else(|| {
+            panic!(
+                "the launcher wrote no session result:\n{}\n{}",
+                self.stdout, self.stderr
+            )
+        })
+    }
+
+    /// PIDs of the processes the launcher started.
     pub fn child_pids(&self) -> Vec<u32> {
-        self.stderr
-            .lines()
-            .filter_map(|l| l.split("(pid ").nth(1))
-            .filter_map(|r| r.split(')').next()?.parse().ok())
+        let Some(r) = &self.result else {
+            return Vec::new();
+        };
+        r["processes"]
+            .as_array()
+            .expect("processes")
+            .iter()
+            .filter_map(|p| p["pid"].as_u64())
+            .map(|p| p as u32)
             .collect()
     }
 
-    /// The recording path from the summary.
+    /// The recording.
     pub fn recording(&self) -> PathBuf {
-        let line = self
-            .stdout
-            .lines()
-            .find(|l| l.starts_with("recording "))
-            .expect("summary has a recording line");
-        PathBuf::from(line.split_whitespace().nth(1).unwrap())
+        PathBuf::from(
+            self.result()["recording"]
+                .as_str()
+                .expect("a recording in the session result"),
+        )
     }
 }
 
@@ -137,6 +168,8 @@ impl Launch {
 
     /// `fes-launch` with the namespace's config and recordings directory, plus `args`.
     pub fn start_with(ns: &Namespace, config: &Path, args: &[&str]) -> Self {
+        let out = ns.dir.join("recordings");
+        let results_before = session_results(&out);
         let child = Command::new(bin_dir().join("fes-launch"))
             .args([
                 "--config",
@@ -144,7 +177,7 @@ impl Launch {
                 "--namespace",
                 &ns.name,
             ])
-            .args(["--out", ns.dir.join("recordings").to_str().unwrap()])
+            .args(["--out", out.to_str().unwrap()])
             .args(args)
             // The session stops if the test process dies (PR_SET_PDEATHSIG in the launcher).
             .env(
@@ -164,6 +197,8 @@ impl Launch {
         Self {
             child: Some(child),
             readers,
+            out,
+            results_before,
         }
     }
 
@@ -202,10 +237,21 @@ impl Launch {
         }
         let status = self.child.take().unwrap().wait().unwrap();
         let mut texts = self.readers.drain(..).map(|r| r.join().unwrap());
+        let new: Vec<PathBuf> = session_results(&self.out)
+            .into_iter()
+            .filter(|p| !self.results_before.contains(p))
+            .collect();
+        assert!(new.len() <= 1, "more than one new session result: {new:?}");
+        let result = new.first().map(|p| {
+            let text = std::fs::read_to_string(p).unwrap();
+            serde_json::from_str(&text)
+                .unwrap_or_else(|e| panic!("{}: not JSON ({e}):\n{text}", p.display()))
+        });
         Finished {
             status,
             stdout: texts.next().unwrap(),
             stderr: texts.next().unwrap(),
+            result,
         }
     }
 }

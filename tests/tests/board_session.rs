@@ -155,6 +155,15 @@ fn a_session_on_the_emulated_board_records_the_board_its_link_and_its_log() {
     let run = Launch::start_with(&ns, &config, &["--board", "sim", "--duration", "8"])
         .wait(Duration::from_secs(90));
     assert!(run.status.success(), "{}\n{}", run.stdout, run.stderr);
+    let result = run.result();
+    assert_eq!(result["result"], "ok");
+    assert_eq!(result["link"]["board_kind"], "PcEmulator");
+    assert_eq!(result["link"]["final"], true);
+    assert!(
+        result["board"]["event_log"]
+            .as_str()
+            .is_some_and(|p| p.ends_with(".board.jsonl"))
+    );
     let summary = &run.stdout;
     for line in [
         "board            PcEmulator, firmware",
@@ -212,10 +221,17 @@ fn acquisition_killed_on_the_emulated_board_its_own_watchdog_stops_stimulation()
         !run.status.success(),
         "a session whose acquisition died is a failure"
     );
+    let result = run.result();
+    assert_eq!(result["result"], "failed");
     assert!(
-        run.stdout.contains("acquisition exited unexpectedly"),
-        "{}",
-        run.stdout
+        result["failure"]
+            .as_str()
+            .is_some_and(|f| f.contains("acquisition exited unexpectedly")),
+        "{result:#}"
+    );
+    assert_eq!(
+        result["board"]["clean"], true,
+        "the board stopped last, on request"
     );
     let delay = check_board_watchdog(&board_events(&output(&ns, ".board.jsonl", &run)));
     eprintln!("emulated board: its watchdog stopped stimulation {delay} us after the last Drive");
@@ -256,6 +272,7 @@ fn acquisition_killed_on_the_firmware_under_qemu_its_own_watchdog_stops_stimulat
     kill_acquisition(&launch);
     let run = launch.wait(Duration::from_secs(60));
     assert!(!run.status.success());
+    assert_eq!(run.result()["link"]["board_kind"], "QemuEmulation");
     assert!(
         run.stdout.contains("board            QemuEmulation"),
         "{}",

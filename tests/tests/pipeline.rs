@@ -56,10 +56,15 @@ fn a_whole_protocol_cycle_runs_with_every_message_recorded_and_nothing_left_behi
         run.stdout,
         run.stderr
     );
-    assert!(run.stdout.contains("result           ok"), "{}", run.stdout);
+    let result = run.result();
+    assert_eq!(result["result"], "ok", "{result:#}");
+    assert!(
+        result["calibration"]["a_nm"].is_f64(),
+        "calibration missing from the session result:\n{result:#}"
+    );
     assert!(
         run.stdout.contains("calibration      a="),
-        "calibration missing from summary:\n{}",
+        "calibration missing from the summary people read:\n{}",
         run.stdout
     );
 
