@@ -15,6 +15,8 @@
 
 mod averager;
 mod board;
+#[cfg(feature = "emulated")]
+pub mod emulated;
 mod event_log;
 mod guard;
 mod hardware;

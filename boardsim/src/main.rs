@@ -6,7 +6,6 @@
 //! firmware, so what a test shows here about the watchdog is the board's rule, not a copy of it.
 
 mod faults;
-mod subject_hw;
 
 use std::fs::File;
 use std::io::{ErrorKind, Read, Write};
@@ -22,7 +21,7 @@ use fes_shared::config::Config;
 use fes_shared::shutdown::Shutdown;
 
 use crate::faults::{FaultConfig, Faults};
-use crate::subject_hw::SubjectHardware;
+use fes_board::emulated::SubjectHardware;
 use fes_board_sim::pty;
 
 /// The exoskeleton board emulated on a pseudo-terminal.

@@ -14,7 +14,6 @@
 #![no_main]
 #![deny(unsafe_code)]
 
-mod emulated;
 mod platform;
 mod privileged;
 mod ring;
@@ -26,6 +25,7 @@ use core::cell::Cell;
 use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::{entry, exception};
 use critical_section::Mutex;
+use fes_board::emulated::SubjectHardware;
 use fes_board::{Board, BoardConfig, Hardware, Identity, Output};
 use fes_link::{BoardKind, MAX_FRAME_LEN};
 use stm32f4::stm32f405::{self as pac, interrupt};
@@ -34,6 +34,9 @@ use crate::platform::Platform;
 
 /// Milliseconds of board time: SysTick interrupts since boot.
 static MILLIS: Mutex<Cell<u64>> = Mutex::new(Cell::new(0));
+
+/// The seed of every noise draw of the subject under QEMU: a QEMU run is repeatable.
+const QEMU_SUBJECT_SEED: u64 = 1;
 
 const fn parse_u8(s: &str) -> u8 {
     let b = s.as_bytes();
@@ -123,7 +126,7 @@ fn main() -> ! {
         }
         Platform::Qemu => {
             let board = Board::new(
-                emulated::Emulated::new(),
+                SubjectHardware::new(&fes_subject::Params::default(), QEMU_SUBJECT_SEED),
                 limits,
                 identity(BoardKind::QemuEmulation),
             );
