@@ -959,34 +959,44 @@ mod tests {
     }
 
     /// The window slides by ticks, the buckets by seconds: stimulation in the tail of the oldest
-    /// second still counts. On-off patterns at every phase against a second's boundary.
+    /// second still counts. On-off patterns at every phase against a second's boundary, in the
+    /// tightest window the config allows and in the default one. Patterns 99 on / 20 off (tight
+    /// window) and 50 on / 5 off (default) bind while the oldest second still holds stimulation:
+    /// counting only `window_s` buckets (that partial second left out, the bug mended in
+    /// 80541da) lets them reach 8.4 s in 10 s and 36.4 s in 60 s, and this test fails.
     #[test]
     fn rule5_the_dose_limit_holds_over_every_sliding_window() {
-        // The tightest window the config allows, and a rest short enough to come back into the
-        // window's oldest second.
-        let mut cfg = config();
-        cfg.safety.dose_window_s = 10.0;
-        cfg.safety.max_dose_s = 8.0;
-        cfg.safety.forced_rest_s = 5.0;
-        let l = Limits::from_config(&cfg);
-        let window = (l.dose_window_ns / TICK_NS) as usize;
-        for (on, off, phase) in [
-            (5000, 0, 0),
-            (70, 30, 55),
-            (95, 5, 3),
-            (40, 10, 97),
-            (150, 50, 0),
-        ] {
+        let mut tight = config();
+        tight.safety.dose_window_s = 10.0;
+        tight.safety.max_dose_s = 8.0;
+        tight.safety.forced_rest_s = 5.0;
+        let cases = [
+            (tight.clone(), 5000, 0, 0),
+            (tight.clone(), 70, 30, 55),
+            (tight.clone(), 95, 5, 3),
+            (tight.clone(), 40, 10, 97),
+            (tight.clone(), 150, 50, 0),
+            (tight, 99, 20, 50),
+            (config(), 100_000, 0, 0),
+            (config(), 50, 5, 0),
+        ];
+        for (cfg, on, off, phase) in cases {
+            let l = Limits::from_config(&cfg);
+            let window = (l.dose_window_ns / TICK_NS) as usize;
             let mut il = Interlock::new(l);
             let mut on_ticks: Vec<bool> = Vec::new();
+            let mut in_window = 0u64;
             let mut t = 0;
             for k in 0..(3 * window) {
                 let stimulate = k >= phase && (k - phase) % (on + off) < on;
                 t += 10 * MS;
                 let v = step(&mut il, t, Some(cmd(if stimulate { 100.0 } else { 0.0 })));
                 on_ticks.push(v.drive.pw_us > 0.0);
-                let from = on_ticks.len().saturating_sub(window);
-                let dose = on_ticks[from..].iter().filter(|on| **on).count() as u64 * TICK_NS;
+                in_window += u64::from(v.drive.pw_us > 0.0);
+                if on_ticks.len() > window {
+                    in_window -= u64::from(on_ticks[on_ticks.len() - 1 - window]);
+                }
+                let dose = in_window * TICK_NS;
                 assert!(
                     dose <= l.max_dose_ns,
                     "pattern {on}/{off} at phase {phase}, tick {k}: {} s in the last {} s",
