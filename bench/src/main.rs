@@ -29,6 +29,7 @@ use fes_tests::{Namespace, read_recording};
 mod assist;
 mod chain;
 mod link;
+mod soak;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -105,6 +106,28 @@ enum Cmd {
         /// Print the rows as JSON instead of a table.
         #[arg(long)]
         json: bool,
+    },
+    /// One long session under the launcher, sampled every --every seconds: each process's
+    /// memory and descriptors, the namespace's IPC files, the recording's size; a verdict per
+    /// resource (flat or growing), the messages lost, what was left behind. Exit status 1 if
+    /// anything grew, the session failed or files were left.
+    Soak {
+        /// Wall-clock seconds of the session.
+        #[arg(long, default_value_t = 3600.0)]
+        duration: f64,
+        /// Session seconds per wall second (the virtual subject only): 10 runs ten hours of
+        /// session in an hour.
+        #[arg(long, default_value_t = 10.0)]
+        time_scale: f64,
+        /// Seconds between samples.
+        #[arg(long, default_value_t = 10.0)]
+        every: f64,
+        /// Session config.
+        #[arg(long, default_value = "config/default.toml")]
+        config: PathBuf,
+        /// Directory for the recording, the summary and the session result.
+        #[arg(long, default_value = "soak-out")]
+        out: PathBuf,
     },
     /// One node of the baseline chain (started by `latency`).
     #[command(hide = true)]
@@ -619,6 +642,21 @@ fn link_benchmark(pings: u64, qemu: Option<(&Path, &Path)>, json: bool) -> anyho
     Ok(())
 }
 
+fn soak_benchmark(
+    config: &Path,
+    duration: f64,
+    time_scale: f64,
+    every: f64,
+    out: &Path,
+) -> anyhow::Result<()> {
+    let soak = soak::run(config, duration, time_scale, every, out, &link::own_dir()?)?;
+    print!("{}", soak.report());
+    if !soak.ok() {
+        bail!("the soak found growth, a failed session or files left behind");
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let result = match Args::parse().command {
         Cmd::Latency {
@@ -644,6 +682,13 @@ fn main() -> ExitCode {
             firmware,
             json,
         } => link_benchmark(pings, qemu.as_deref().zip(firmware.as_deref()), json),
+        Cmd::Soak {
+            duration,
+            time_scale,
+            every,
+            config,
+            out,
+        } => soak_benchmark(&config, duration, time_scale, every, &out),
         Cmd::ChainNode {
             role,
             namespace,
