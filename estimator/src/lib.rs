@@ -3,10 +3,15 @@
 //!
 //! Pure structs only; the `fes-estimator` binary wires them to iceoryx2.
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 pub mod calibration;
 pub mod estimate;
+pub mod fast_exp;
 pub mod fit;
 pub mod input;
 pub mod kalman;
+pub mod normals;
 pub mod offline;
 pub mod particle_filter;
+pub mod pf_kernel;

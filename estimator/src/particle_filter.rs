@@ -16,15 +16,22 @@
 //! logarithms so that hundreds of small sensor likelihoods never underflow. Every draw comes from
 //! one seeded PCG generator: the same seed and inputs give the same estimates bit for bit.
 //!
+//! Speed (docs/estimation.md): a step draws all its 5N normal variates in one batch
+//! ([`crate::normals`], two per 64-bit output), and the per-particle passes are element-wise loops
+//! with a branch-free exp ([`crate::fast_exp`]) and interleaved partial sums, which the compiler
+//! vectorises; about a quarter of the instructions of a step with `rand_distr` and libm.
+//!
 //! A sample with a non-finite pulse width or torque is skipped whole and counted (see
 //! [`crate::input`]): it would otherwise reset the weights or poison every h for good.
 
 use rand::{RngExt, SeedableRng};
-use rand_distr::{Distribution, StandardNormal};
 use rand_pcg::Pcg64Mcg;
 
 use fes_shared::config::ParticleFilter as PfConfig;
 use fes_shared::model::{self, Params};
+
+use crate::normals;
+use crate::pf_kernel::{self, Code, Particles, Sample};
 
 /// The sensor pdf of eq. 8.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -92,7 +99,7 @@ impl PfSettings {
 
 /// Log of the sensor pdf of eq. 8 at measurement error `u`; `log_norm` is the log of its constant.
 #[inline]
-fn log_pdf(s: &PfSettings, log_norm: f64, u: f64) -> f64 {
+pub(crate) fn log_pdf(s: &PfSettings, log_norm: f64, u: f64) -> f64 {
     let (l, sv) = (s.lambda, s.sigma_v);
     match s.pdf {
         SensorPdf::Product => log_norm - l * u.abs() - u * u / (2.0 * sv * sv),
@@ -117,6 +124,9 @@ pub struct ParticleFilter {
     w: Vec<f64>,
     scratch_x: [Vec<f64>; 4],
     scratch_h: Vec<f64>,
+    /// The standard normal variates of one step: the walks of a, b, c and d (eq. 4), then the
+    /// jitter of eq. 5; 5N, drawn in one batch.
+    z: Vec<f64>,
     /// Ring buffer of the last L `x_pf` and their running sum (eq. 11).
     history: Vec<Params>,
     history_next: usize,
@@ -125,21 +135,35 @@ pub struct ParticleFilter {
     log_norm: f64,
     /// Samples skipped for a non-finite input.
     skipped: u64,
+    /// The build of the per-particle passes this processor runs.
+    code: Code,
 }
 
 impl ParticleFilter {
     /// Spreads the particles around the calibrated parameters `x0` (paper: "the initial particle
     /// states are spread around the parameters found in the model calibration stage").
     pub fn new(s: PfSettings, x0: Params, seed: u64) -> Self {
+        Self::build(s, x0, seed, Code::detect())
+    }
+
+    /// [`Self::new`] running the per-particle passes in the build `code` instead of the widest
+    /// the processor has, to compare the builds (they give the same bits). None if the
+    /// processor cannot run `code`.
+    pub fn with_code(s: PfSettings, x0: Params, seed: u64, code: Code) -> Option<Self> {
+        (code == Code::Baseline || Code::detect() == code).then(|| Self::build(s, x0, seed, code))
+    }
+
+    fn build(s: PfSettings, x0: Params, seed: u64, code: Code) -> Self {
         let n = s.particles;
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
-        let mut x: [Vec<f64>; 4] = std::array::from_fn(|_| Vec::with_capacity(n));
-        for _ in 0..n {
-            for (j, xs) in x.iter_mut().enumerate() {
-                let z: f64 = StandardNormal.sample(&mut rng);
-                xs.push(x0[j] + s.initial_sd[j] * z);
-            }
-        }
+        let mut z = vec![0.0; 5 * n];
+        normals::fill(&mut rng, &mut z[..4 * n], code);
+        let x: [Vec<f64>; 4] = std::array::from_fn(|j| {
+            z[j * n..(j + 1) * n]
+                .iter()
+                .map(|z| x0[j] + s.initial_sd[j] * z)
+                .collect()
+        });
         let h = (0..n)
             .map(|i| model::torque(&[x[0][i], x[1][i], x[2][i], x[3][i]], 0.0))
             .collect();
@@ -153,11 +177,13 @@ impl ParticleFilter {
             w: vec![0.0; n],
             scratch_x: std::array::from_fn(|_| vec![0.0; n]),
             scratch_h: vec![0.0; n],
+            z,
             history_next: 0,
             history_len: 0,
             history_sum: [0.0; 4],
             log_norm,
             skipped: 0,
+            code,
             s,
         }
     }
@@ -191,56 +217,38 @@ impl ParticleFilter {
             return None;
         }
         let n = self.h.len();
-        let (alpha, sigma_h) = (self.s.alpha, self.s.sigma_h);
-        // Eq. 4, one parameter at a time: tight loops over contiguous arrays. Without pulses
-        // only c is observable; optionally a, b and d then stand still.
+        // Every variate of the step in one batch: the walk of each parameter that moves (eq. 4),
+        // then the jitter of eq. 5. Without pulses only c is observable; optionally a, b and d
+        // then stand still.
         let hold = self.s.walk_only_while_stimulating && pw_us <= 0.0;
-        for (j, (xs, sd)) in self.x.iter_mut().zip(self.s.process_sd).enumerate() {
-            if hold && j != 2 {
-                continue;
-            }
-            for x in xs.iter_mut() {
-                let z: f64 = StandardNormal.sample(&mut self.rng);
-                *x += sd * z;
-            }
-        }
-        // Eqs. 5, 7 and 8.
-        let [a, b, c, d] = &self.x;
-        for i in 0..n {
-            let p = [a[i], b[i], c[i], d[i]];
-            let jitter: f64 = StandardNormal.sample(&mut self.rng);
-            let h =
-                alpha * (self.h[i] + sigma_h * jitter) + (1.0 - alpha) * model::torque(&p, pw_us);
-            self.h[i] = h;
-            self.log_w[i] += log_pdf(&self.s, self.log_norm, z_nm - h);
-        }
-
-        // Eqs. 9 and 10 in one pass over the weights, relative to the largest so that none
-        // underflows; the log weights are shifted by the same amount to stay near 0.
-        let max = self.log_w.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let shift = if max.is_finite() { max } else { 0.0 };
-        let (mut sum, mut sum_sq, mut tau_pf, mut x_pf) = (0.0, 0.0, 0.0, [0.0; 4]);
-        let [a, b, c, d] = &self.x;
-        for i in 0..n {
-            let lw = if max.is_finite() {
-                self.log_w[i] - shift
-            } else {
-                0.0
-            };
-            self.log_w[i] = lw;
-            let w = lw.exp();
-            self.w[i] = w;
-            sum += w;
-            sum_sq += w * w;
-            tau_pf += w * self.h[i];
-            x_pf[0] += w * a[i];
-            x_pf[1] += w * b[i];
-            x_pf[2] += w * c[i];
-            x_pf[3] += w * d[i];
-        }
-        tau_pf /= sum;
-        x_pf = x_pf.map(|v| v / sum);
-        let ess = sum * sum / sum_sq;
+        let walked: &[usize] = if hold { &[2] } else { &[0, 1, 2, 3] };
+        normals::fill(
+            &mut self.rng,
+            &mut self.z[..(walked.len() + 1) * n],
+            self.code,
+        );
+        // Eqs. 4, 5, 7-8 and the sums of eqs. 9-10.
+        let sums = pf_kernel::step(
+            self.code,
+            &self.s,
+            self.log_norm,
+            Particles {
+                x: &mut self.x,
+                h: &mut self.h,
+                log_w: &mut self.log_w,
+                w: &mut self.w,
+            },
+            Sample {
+                pw_us,
+                z_nm,
+                walked,
+                z: &self.z[..(walked.len() + 1) * n],
+            },
+        );
+        let sum = sums.weight;
+        let tau_pf = sums.tau / sum;
+        let x_pf = sums.x.map(|v| v / sum);
+        let ess = sum * sum / sums.weight_sq;
         let resampled = ess < self.s.resample_below * n as f64;
         if resampled {
             self.resample(sum);
@@ -305,7 +313,7 @@ impl ParticleFilter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand_distr::Normal;
+    use rand_distr::{Distribution, Normal};
 
     const X0: Params = [3.0, 0.03, 0.0, 220.0];
 
@@ -350,6 +358,46 @@ mod tests {
         };
         assert_eq!(bits(&a), bits(&b));
         assert_ne!(bits(&a), bits(&c));
+    }
+
+    /// The baseline and the AVX2 builds give the same estimates bit for bit (on a processor
+    /// without AVX2 only the baseline runs, and the test says so), for both sensor pdfs, with the
+    /// walk held at rest and not, through resamplings, at N = 50 and at an N that is not a
+    /// multiple of the lanes.
+    #[test]
+    fn the_baseline_and_avx2_builds_give_the_same_bits() {
+        if Code::detect() != Code::Avx2 {
+            println!("SKIPPED the AVX2 comparison: this processor has no AVX2");
+            return;
+        }
+        for (pdf, hold, n) in [
+            (SensorPdf::Product, false, 50),
+            (SensorPdf::Mixture, true, 50),
+            (SensorPdf::Product, true, 37),
+        ] {
+            let mut s = settings();
+            (s.pdf, s.walk_only_while_stimulating, s.particles) = (pdf, hold, n);
+            let mut base = ParticleFilter::with_code(s.clone(), X0, 9, Code::Baseline).unwrap();
+            let mut avx2 = ParticleFilter::with_code(s, X0, 9, Code::Avx2).unwrap();
+            let mut rng = Pcg64Mcg::seed_from_u64(4);
+            let noise = Normal::new(0.0, 0.1).unwrap();
+            let mut resampled = 0;
+            for k in 0..3000 {
+                let pw = pw_at(k);
+                let z = model::torque(&X0, pw) + noise.sample(&mut rng);
+                let (a, b) = (base.step(pw, z).unwrap(), avx2.step(pw, z).unwrap());
+                let bits = |e: &PfEstimate| {
+                    (
+                        e.tau_pf_nm.to_bits(),
+                        e.ess.to_bits(),
+                        e.x_avg.map(f64::to_bits),
+                    )
+                };
+                assert_eq!(bits(&a), bits(&b), "{pdf:?} hold {hold} N {n} tick {k}");
+                resampled += usize::from(a.resampled);
+            }
+            assert!(resampled > 0, "the comparison went through resampling");
+        }
     }
 
     #[test]

@@ -353,7 +353,9 @@ mod tests {
     #[test]
     fn under_strong_fatigue_the_kalman_model_beats_the_paper_model_and_the_static_one() {
         let trial = simulate("strong", 1).unwrap();
-        let paper = evaluate(&trial, &opts(Kind::Paper, 4, 2), &|_, _| {}).unwrap();
+        // 32 runs: the paper model's RMSE varies from run to run by 15% (sd 0.016 N.m on a mean
+        // of 0.106), so a mean of 4 runs could land either side of the bound by chance.
+        let paper = evaluate(&trial, &opts(Kind::Paper, 32, 2), &|_, _| {}).unwrap();
         let kalman = evaluate(&trial, &opts(Kind::Kalman, 1, 1), &|_, _| {}).unwrap();
         assert!(
             kalman.model_rmse_nm <= 0.75 * paper.model_rmse_nm,
