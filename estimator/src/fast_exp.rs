@@ -19,14 +19,15 @@ const LN2_LO: f64 = 1.908_214_929_270_587_7e-10;
 /// that integer in the low bits of the sum.
 const ROUND: f64 = 6_755_399_441_055_744.0;
 
-/// Coefficients of the [6/6] Padé approximant of exp: `P(r) = sum P_k r^k`,
-/// `P_k = (12 - k)! 6! / (12! k! (6 - k)!)`.
-const P1: f64 = 1.0 / 2.0;
-const P2: f64 = 5.0 / 44.0;
-const P3: f64 = 1.0 / 66.0;
-const P4: f64 = 1.0 / 792.0;
-const P5: f64 = 1.0 / 15_840.0;
-const P6: f64 = 1.0 / 665_280.0;
+/// Coefficients of the [6/6] Padé approximant of exp, `P(r) = sum P_k r^k` with
+/// `P_k = (12 - k)! 6! / (12! k! (6 - k)!)`, all divided by `P_6 = 1/665280` (numerator and
+/// denominator alike, so the quotient is unchanged and `P_6 r^6` costs no multiply).
+const Q0: f64 = 665_280.0;
+const Q1: f64 = 332_640.0;
+const Q2: f64 = 75_600.0;
+const Q3: f64 = 10_080.0;
+const Q4: f64 = 840.0;
+const Q5: f64 = 42.0;
 
 /// e^x, within a few ulp of the exact value for x in [-700, 700]; `exp(-700)` below, `exp(700)`
 /// above.
@@ -37,8 +38,8 @@ pub fn exp(x: f64) -> f64 {
     let n = t - ROUND;
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let s = r * r;
-    let even = ((P6 * s + P4) * s + P2) * s + 1.0;
-    let odd = ((P5 * s + P3) * s + P1) * r;
+    let even = ((s + Q4) * s + Q2) * s + Q0;
+    let odd = ((Q5 * s + Q3) * s + Q1) * r;
     let e_r = (even + odd) / (even - odd);
     // n is in [-1010, 1010]: 2^n is normal. Its integer value sits in the low bits of t.
     let n_int = t.to_bits().wrapping_sub(ROUND.to_bits()) as i64;

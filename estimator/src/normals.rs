@@ -153,7 +153,7 @@ fn normal_blocks(t: &Tables, mut g: Pcg64Mcg, out: &mut [f64]) -> Pcg64Mcg {
 }
 
 /// Variates per block: four 32-bit candidates from two 64-bit outputs.
-pub(crate) const BLOCK: usize = 4;
+pub const BLOCK: usize = 4;
 
 /// The four candidates of two 64-bit outputs, in stream order.
 #[inline(always)]

@@ -33,6 +33,12 @@ use fes_shared::model::{self, Params};
 use crate::normals;
 use crate::pf_kernel::{self, Code, Particles, Sample};
 
+/// `draws` rounded up to whole blocks of [`normals::fill`]: a last partial block costs as much as
+/// a whole one (and draws the same bits), and whole blocks all take the fast path.
+fn whole_blocks(draws: usize) -> usize {
+    draws.div_ceil(normals::BLOCK) * normals::BLOCK
+}
+
 /// The sensor pdf of eq. 8.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum SensorPdf {
@@ -125,7 +131,7 @@ pub struct ParticleFilter {
     scratch_x: [Vec<f64>; 4],
     scratch_h: Vec<f64>,
     /// The standard normal variates of one step: the walks of a, b, c and d (eq. 4), then the
-    /// jitter of eq. 5; 5N, drawn in one batch.
+    /// jitter of eq. 5; 5N (rounded up to whole blocks), drawn in one batch.
     z: Vec<f64>,
     /// Ring buffer of the last L `x_pf` and their running sum (eq. 11).
     history: Vec<Params>,
@@ -156,8 +162,8 @@ impl ParticleFilter {
     fn build(s: PfSettings, x0: Params, seed: u64, code: Code) -> Self {
         let n = s.particles;
         let mut rng = Pcg64Mcg::seed_from_u64(seed);
-        let mut z = vec![0.0; 5 * n];
-        normals::fill(&mut rng, &mut z[..4 * n], code);
+        let mut z = vec![0.0; whole_blocks(5 * n)];
+        normals::fill(&mut rng, &mut z[..whole_blocks(4 * n)], code);
         let x: [Vec<f64>; 4] = std::array::from_fn(|j| {
             z[j * n..(j + 1) * n]
                 .iter()
@@ -222,11 +228,8 @@ impl ParticleFilter {
         // then stand still.
         let hold = self.s.walk_only_while_stimulating && pw_us <= 0.0;
         let walked: &[usize] = if hold { &[2] } else { &[0, 1, 2, 3] };
-        normals::fill(
-            &mut self.rng,
-            &mut self.z[..(walked.len() + 1) * n],
-            self.code,
-        );
+        let draws = (walked.len() + 1) * n;
+        normals::fill(&mut self.rng, &mut self.z[..whole_blocks(draws)], self.code);
         // Eqs. 4, 5, 7-8 and the sums of eqs. 9-10.
         let sums = pf_kernel::step(
             self.code,
@@ -242,7 +245,7 @@ impl ParticleFilter {
                 pw_us,
                 z_nm,
                 walked,
-                z: &self.z[..(walked.len() + 1) * n],
+                z: &self.z[..draws],
             },
         );
         let sum = sums.weight;
