@@ -9,9 +9,10 @@
 #![allow(unsafe_code)]
 
 use std::arch::x86_64::{
-    _CMP_LT_OQ, _mm_and_si128, _mm_set_epi64x, _mm_set1_epi32, _mm_srai_epi32, _mm256_add_pd,
-    _mm256_and_pd, _mm256_castsi256_pd, _mm256_cmp_pd, _mm256_cvtepi32_pd, _mm256_i32gather_pd,
-    _mm256_movemask_pd, _mm256_mul_pd, _mm256_set1_epi64x, _mm256_set1_pd, _mm256_storeu_pd,
+    _CMP_LT_OQ, _mm_set_epi64x, _mm_set_pd, _mm_srai_epi32, _mm256_add_pd, _mm256_and_pd,
+    _mm256_castpd128_pd256, _mm256_castsi256_pd, _mm256_cmp_pd, _mm256_cvtepi32_pd,
+    _mm256_insertf128_pd, _mm256_movemask_pd, _mm256_mul_pd, _mm256_set1_epi64x, _mm256_set1_pd,
+    _mm256_storeu_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
 };
 
 use rand_pcg::Pcg64Mcg;
@@ -51,7 +52,6 @@ pub(crate) fn normal_blocks(t: &Tables, g: Pcg64Mcg, out: &mut [f64]) -> Pcg64Mc
 #[target_feature(enable = "avx2")]
 fn normal_blocks_avx2(t: &Tables, mut g: Pcg64Mcg, out: &mut [f64]) -> Pcg64Mcg {
     let half = _mm256_set1_pd(0.5);
-    let layer_mask = _mm_set1_epi32(LAYERS as i32 - 1);
     let no_sign = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
     for block in out.chunks_exact_mut(BLOCK) {
         let out: &mut [f64; BLOCK] = block.try_into().expect("a whole block");
@@ -61,17 +61,20 @@ fn normal_blocks_avx2(t: &Tables, mut g: Pcg64Mcg, out: &mut [f64]) -> Pcg64Mcg 
             ((bits[3] as u64) << 32 | bits[2] as u64) as i64,
             ((bits[1] as u64) << 32 | bits[0] as u64) as i64,
         );
-        let layer = _mm_and_si128(v, layer_mask);
         let j = _mm_srai_epi32::<{ LAYER_BITS as i32 }>(v);
-        // x = (j + 0.5) * scaled[layer]; accepted if |x| < x[layer + 1]: as `normals::fast`.
-        // SAFETY: every index is a layer in 0..LAYERS (masked above): within `scaled` (LAYERS
-        // long) and within `x[1..]` (LAYERS long).
-        let (scaled, edge) = unsafe {
-            (
-                _mm256_i32gather_pd::<8>(t.scaled.as_ptr(), layer),
-                _mm256_i32gather_pd::<8>(t.x[1..].as_ptr(), layer),
-            )
-        };
+        // The table entries of the four layers, one 16-byte load per layer (a gather would be
+        // one instruction, but on the machine measured it took twice the time of the whole
+        // block: docs/estimation.md), then transposed into the two vectors.
+        let layer = bits.map(|b| (b & (LAYERS as u32 - 1)) as usize);
+        let [p0, p1, p2, p3] = layer.map(|l| {
+            let [scaled, edge] = t.lookup[l];
+            _mm_set_pd(edge, scaled)
+        });
+        let (even, odd) = (
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(p0), p2),
+            _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(p1), p3),
+        );
+        let (scaled, edge) = (_mm256_unpacklo_pd(even, odd), _mm256_unpackhi_pd(even, odd));
         let x = _mm256_mul_pd(_mm256_add_pd(_mm256_cvtepi32_pd(j), half), scaled);
         let accepted =
             _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_and_pd(x, no_sign), edge)) as u32;

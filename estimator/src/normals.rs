@@ -44,19 +44,23 @@ fn density(x: f64) -> f64 {
     fast_exp::exp(-0.5 * x * x)
 }
 
+/// The ziggurat. Layer i spans `[0, x_i]` between heights `f(x_i)` and `f(x_{i+1})`, where `x_0`
+/// is the width of the base strip (whose area includes the tail), `x_1 = R` and `x_1024 = 0`; a
+/// point `|x| < x_{i+1}` of layer i is wholly under the density.
 #[derive(Debug)]
 pub(crate) struct Tables {
-    /// Right edge of layer i (`x[0]` is the width of the base strip, whose area includes the tail;
-    /// `x[1] = R`; `x[1024] = 0`). A point `|x| < x[i + 1]` of layer i is wholly under the density.
-    pub(crate) x: [f64; LAYERS + 1],
-    /// `x[i] * 2^-23`: the position j of layer i is at `(j + 0.5) * scaled[i]`.
-    pub(crate) scaled: [f64; LAYERS],
-    /// The density at `x[i]`, the bottom of layer i (`f[1024] = 1`).
+    /// `[x_i * 2^-21, x_{i+1}]` side by side, what the fast test of layer i reads: the position
+    /// j of layer i is at `(j + 0.5) * lookup[i][0]`, accepted at once if below `lookup[i][1]`.
+    pub(crate) lookup: [[f64; 2]; LAYERS],
+    /// The density at `x_i`, the bottom of layer i (`f[1024] = 1`).
     f: [f64; LAYERS + 1],
+    /// The edges `x_i`.
+    #[cfg(test)]
+    x: [f64; LAYERS + 1],
 }
 
 /// The layer edges from the defining recurrence: every layer has area V, so the top of layer i is
-/// at `f(x[i]) + V / x[i]`.
+/// at `f(x_i) + V / x_i`.
 static TABLES: LazyLock<Tables> = LazyLock::new(|| {
     let mut x = [0.0; LAYERS + 1];
     x[0] = V / density(R);
@@ -65,9 +69,12 @@ static TABLES: LazyLock<Tables> = LazyLock::new(|| {
         x[i + 1] = (-2.0 * (V / x[i] + density(x[i])).ln()).sqrt();
     }
     x[LAYERS] = 0.0;
-    let f = x.map(density);
-    let scaled = std::array::from_fn(|i| x[i] * POSITION_SCALE);
-    Tables { x, scaled, f }
+    Tables {
+        lookup: std::array::from_fn(|i| [x[i] * POSITION_SCALE, x[i + 1]]),
+        f: x.map(density),
+        #[cfg(test)]
+        x,
+    }
 });
 
 /// A uniform in (0, 1) from 53 fresh bits.
@@ -82,8 +89,9 @@ fn open01(rng: &mut Pcg64Mcg) -> f64 {
 fn fast(t: &Tables, bits: u32) -> Result<f64, (usize, f64)> {
     let layer = (bits & (LAYERS as u32 - 1)) as usize;
     let j = (bits as i32) >> LAYER_BITS;
-    let x = (j as f64 + 0.5) * t.scaled[layer];
-    if x.abs() < t.x[layer + 1] {
+    let [scaled, edge] = t.lookup[layer];
+    let x = (j as f64 + 0.5) * scaled;
+    if x.abs() < edge {
         Ok(x)
     } else {
         Err((layer, x))
