@@ -750,17 +750,24 @@ impl Config {
             s.motor_slew_nm_per_10ms,
             HARD_MOTOR_SLEW_NM_PER_10MS,
         )?;
-        if !(s.elbow_min_rad.is_finite()
-            && s.elbow_max_rad.is_finite()
-            && s.elbow_min_rad < s.elbow_max_rad
-            && s.elbow_min_rad >= HARD_ELBOW_MIN_RAD
-            && s.elbow_max_rad <= HARD_ELBOW_MAX_RAD)
-        {
+        // Each end named on its own, so that a refusal names the field that is out of bounds.
+        for (field, v) in [
+            ("safety.elbow_min_rad", s.elbow_min_rad),
+            ("safety.elbow_max_rad", s.elbow_max_rad),
+        ] {
+            if !(v.is_finite() && (HARD_ELBOW_MIN_RAD..=HARD_ELBOW_MAX_RAD).contains(&v)) {
+                return Err(invalid(
+                    field,
+                    format!(
+                        "{v} rad must be finite and within {HARD_ELBOW_MIN_RAD}..{HARD_ELBOW_MAX_RAD} rad"
+                    ),
+                ));
+            }
+        }
+        if s.elbow_min_rad >= s.elbow_max_rad {
             return Err(invalid(
                 "safety.elbow_max_rad",
-                format!(
-                    "the range must be finite, safety.elbow_min_rad below safety.elbow_max_rad, within {HARD_ELBOW_MIN_RAD}..{HARD_ELBOW_MAX_RAD} rad"
-                ),
+                "must be above safety.elbow_min_rad",
             ));
         }
         Ok(())
@@ -939,7 +946,8 @@ impl Config {
         non_negative_at_most("protocol.rest_s", p.rest_s, 3600.0)?;
         non_negative_at_most("protocol.cycle_rest_s", p.cycle_rest_s, 3600.0)?;
         non_negative_at_most("protocol.lead_in_s", p.lead_in_s, 3600.0)?;
-        let stim_s = (p.up_steps + p.down_steps - 1) as f64 * p.step_ms * 1e-3;
+        // In f64: a u32 sum of two huge step counts would overflow.
+        let stim_s = (f64::from(p.up_steps) + f64::from(p.down_steps) - 1.0) * p.step_ms * 1e-3;
         if stim_s > s.max_continuous_stim_s {
             return Err(invalid(
                 "protocol.step_ms",
@@ -1221,6 +1229,12 @@ mod tests {
             ("[safety]\ndose_window_s = 3600.0", "safety.dose_window_s"),
             ("[safety]\ndose_window_s = 60.5", "safety.dose_window_s"),
             ("[safety]\nelbow_max_rad = 3.5", "safety.elbow_max_rad"),
+            ("[safety]\nelbow_min_rad = -1.0", "safety.elbow_min_rad"),
+            ("[safety]\nelbow_min_rad = nan", "safety.elbow_min_rad"),
+            (
+                "[safety]\nelbow_min_rad = 1.0\nelbow_max_rad = 0.5",
+                "safety.elbow_max_rad",
+            ),
             (
                 "[safety]\nmax_deflection_rad = 2.0",
                 "safety.max_deflection_rad",
@@ -1242,6 +1256,16 @@ mod tests {
         // The old name of the slew field still reads.
         let cfg = Config::parse("[safety]\nslew_up_us_per_tick = 15.0").unwrap();
         assert_eq!(cfg.safety.slew_up_us_per_10ms, 15.0);
+    }
+
+    /// Ramp steps near u32::MAX: the stimulation's length must not overflow (a panic in a debug
+    /// build, and in a release build a wrapped sum that accepted a stimulation far longer than
+    /// safety.max_continuous_stim_s).
+    #[test]
+    fn huge_ramp_step_counts_are_refused_not_overflowed() {
+        let err = Config::parse("[protocol]\nup_steps = 4294967295\ndown_steps = 2\nstep_ms = 1.0")
+            .unwrap_err();
+        assert!(err.to_string().contains("protocol.step_ms"), "{err}");
     }
 
     #[test]
