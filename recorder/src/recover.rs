@@ -10,7 +10,7 @@
 
 use std::borrow::Cow;
 use std::fs::OpenOptions;
-use std::io::{BufWriter, Write};
+use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 
 use mcap::records::Record;
@@ -77,22 +77,14 @@ impl std::fmt::Display for RecoverReport {
     }
 }
 
+/// Recovers the recording at `input` into a new file `output` (which must not exist), synced to
+/// the disk before this returns.
 pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverError> {
     let buf = std::fs::read(input).map_err(|source| RecoverError::Read {
         path: input.into(),
         source,
     })?;
-    let not_mcap = |message: String| RecoverError::NotMcap {
-        path: input.into(),
-        message,
-    };
-    if !buf.starts_with(mcap::MAGIC) {
-        return Err(not_mcap("no MCAP magic at the start".into()));
-    }
-    // Everything before the first damaged chunk, and nothing of it or after it.
-    let bad = first_bad_chunk(&buf);
-    let readable = bad.as_ref().map_or(&buf[..], |b| &buf[..b.offset as usize]);
-    let records = checked_records(readable);
+    check_magic(input, &buf)?;
     let file = OpenOptions::new()
         .write(true)
         .create_new(true)
@@ -106,66 +98,65 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
                 source,
             },
         })?;
-    let mut w = mcap::WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .profile("ros2")
-        .library(concat!("fes-recorder recover ", env!("CARGO_PKG_VERSION")))
-        .create(BufWriter::new(file))?;
-
-    let mut report = RecoverReport::default();
-    for record in records {
-        match record {
-            Ok(Record::Schema { header, data }) => {
-                w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
-            }
-            Ok(Record::Channel(c)) => {
-                w.add_channel_with_id(
-                    c.id,
-                    c.schema_id,
-                    &c.topic,
-                    &c.message_encoding,
-                    &c.metadata,
-                )?;
-                report.channels += 1;
-            }
-            Ok(Record::Message { header, data }) => {
-                w.write_to_known_channel(&header, &data)?;
-                report.messages += 1;
-                report.last_log_time = Some(header.log_time);
-            }
-            Ok(Record::Metadata(m)) => {
-                w.write_metadata(&m)?;
-                report.metadata += 1;
-            }
-            Ok(Record::Attachment { header, data, .. }) => {
-                w.attach(&mcap::Attachment {
-                    log_time: header.log_time,
-                    create_time: header.create_time,
-                    name: header.name,
-                    media_type: header.media_type,
-                    data: Cow::Borrowed(&data),
-                })?;
-                report.attachments += 1;
-            }
-            Ok(Record::DataEnd(_)) => {
-                report.complete = true;
-                break;
-            }
-            Ok(_) => {}
-            Err(e) => {
-                report.damage = Some(e.to_string());
-                break;
-            }
-        }
-    }
-    w.finish()?;
-    let mut out = w.into_inner();
+    let (report, mut out) = recover_bytes(input, &buf, BufWriter::new(file))?;
     out.flush()
         .and_then(|()| out.get_ref().sync_all())
         .map_err(|source| RecoverError::Write {
             path: output.into(),
             source,
         })?;
+    Ok(report)
+}
+
+/// Recovers the recording `buf` (a whole file's bytes; `name` only names it in errors) into
+/// `out`, and hands `out` back unflushed. [`recover`] is this over files; this entry exists so
+/// that tests and fuzzing can recover in memory (a `Cursor<Vec<u8>>`) without a file and a sync
+/// per input.
+///
+/// Whatever returns `Ok` wrote a finished, indexed MCAP file. A record the output's writer
+/// refuses (a message on a channel never declared, a channel on an unknown schema, a second
+/// record with an id already used for other content) is damage like an unreadable one: the copy
+/// ends before it and the report says why.
+pub fn recover_bytes<W: Write + Seek>(
+    name: &Path,
+    buf: &[u8],
+    out: W,
+) -> Result<(RecoverReport, W), RecoverError> {
+    check_magic(name, buf)?;
+    // Everything before the first damaged chunk, and nothing of it or after it.
+    let bad = first_bad_chunk(buf);
+    let readable = bad.as_ref().map_or(buf, |b| &buf[..b.offset as usize]);
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .profile("ros2")
+        .library(concat!("fes-recorder recover ", env!("CARGO_PKG_VERSION")))
+        .create(out)?;
+
+    let mut report = RecoverReport::default();
+    for record in checked_records(readable) {
+        let record = match record {
+            Ok(r) => r,
+            Err(e) => {
+                report.damage = Some(e.to_string());
+                break;
+            }
+        };
+        match copy_record(&mut w, record, &mut report) {
+            Ok(Copied::More) => {}
+            Ok(Copied::DataEnd) => {
+                report.complete = true;
+                break;
+            }
+            // The output failed, not the input.
+            Err(e @ mcap::McapError::Io(_)) => return Err(e.into()),
+            Err(e) => {
+                report.damage = Some(format!("a record the copy refuses: {e}"));
+                break;
+            }
+        }
+    }
+    w.finish()?;
+    let out = w.into_inner();
     if let Some(b) = bad {
         report.complete = false;
         report.damage = Some(b.to_string());
@@ -173,9 +164,71 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, RecoverErro
     } else if !report.complete {
         // What the reader could not use: everything after the last whole record it returned is
         // not knowable exactly from the flattener, so count what a stream reader skips.
-        report.lost_bytes = lost_tail(&buf);
+        report.lost_bytes = lost_tail(buf);
     }
-    Ok(report)
+    Ok((report, out))
+}
+
+fn check_magic(name: &Path, buf: &[u8]) -> Result<(), RecoverError> {
+    if buf.starts_with(mcap::MAGIC) {
+        Ok(())
+    } else {
+        Err(RecoverError::NotMcap {
+            path: name.into(),
+            message: "no MCAP magic at the start".into(),
+        })
+    }
+}
+
+/// What [`copy_record`] saw.
+enum Copied {
+    More,
+    DataEnd,
+}
+
+/// Writes one record of the input into the output, counting it in `report`.
+fn copy_record<W: Write + Seek>(
+    w: &mut mcap::Writer<W>,
+    record: Record<'_>,
+    report: &mut RecoverReport,
+) -> Result<Copied, mcap::McapError> {
+    match record {
+        Record::Schema { header, data } => {
+            w.add_schema_with_id(header.id, &header.name, &header.encoding, &data)?;
+        }
+        Record::Channel(c) => {
+            w.add_channel_with_id(
+                c.id,
+                c.schema_id,
+                &c.topic,
+                &c.message_encoding,
+                &c.metadata,
+            )?;
+            report.channels += 1;
+        }
+        Record::Message { header, data } => {
+            w.write_to_known_channel(&header, &data)?;
+            report.messages += 1;
+            report.last_log_time = Some(header.log_time);
+        }
+        Record::Metadata(m) => {
+            w.write_metadata(&m)?;
+            report.metadata += 1;
+        }
+        Record::Attachment { header, data, .. } => {
+            w.attach(&mcap::Attachment {
+                log_time: header.log_time,
+                create_time: header.create_time,
+                name: header.name,
+                media_type: header.media_type,
+                data: Cow::Borrowed(&data),
+            })?;
+            report.attachments += 1;
+        }
+        Record::DataEnd(_) => return Ok(Copied::DataEnd),
+        _ => {}
+    }
+    Ok(Copied::More)
 }
 
 /// Bytes after the last complete top-level record of a file.
