@@ -67,19 +67,18 @@ pub fn simulate(preset: &str, seed: u64) -> Result<Trial, UnknownPreset> {
     })
 }
 
-/// The trial as CSV (`t_s,pw_us,z_nm,truth_nm`), every value exactly (shortest round-trip form).
+/// The trial as CSV (`t_s,pw_us,z_nm,truth_nm`), every value exactly (shortest round-trip form);
+/// a row whose truth is unknown has an empty `truth_nm` field, which [`Trial::from_csv`] reads
+/// back as unknown (a `NaN` there would be refused as not finite).
 pub fn to_csv(trial: &Trial) -> String {
     let mut out = String::with_capacity(trial.rows.len() * 48);
     out.push_str("t_s,pw_us,z_nm,truth_nm\n");
     for r in &trial.rows {
-        let _ = writeln!(
-            out,
-            "{},{},{},{}",
-            r.t_s,
-            r.pw_us,
-            r.z_nm,
-            r.truth_nm.unwrap_or(f64::NAN)
-        );
+        let _ = write!(out, "{},{},{},", r.t_s, r.pw_us, r.z_nm);
+        let _ = match r.truth_nm {
+            Some(t) => writeln!(out, "{t}"),
+            None => writeln!(out),
+        };
     }
     out
 }

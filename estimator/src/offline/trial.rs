@@ -2,7 +2,9 @@
 //!
 //! From a CSV with the header `t_s,pw_us,z_nm` and an optional `truth_nm` column, or from an MCAP
 //! recording of this project (its `/fes/sample` channel). Bad input is an error that names the
-//! line and the column, never a panic.
+//! line and the column, never a panic. Times must increase strictly from row to row (the
+//! estimators step once per row and read the sample interval from the first two), and an empty
+//! `truth_nm` field means the truth of that row is unknown.
 
 use std::path::{Path, PathBuf};
 
@@ -52,6 +54,15 @@ pub enum TrialError {
         line: usize,
         expected: usize,
         found: usize,
+    },
+    #[error(
+        "{path}: line {line}: column `t_s`: {t_s} s is not after the previous row's {previous} s"
+    )]
+    TimeOrder {
+        path: PathBuf,
+        line: usize,
+        t_s: f64,
+        previous: f64,
     },
     #[error("{path}: no data rows")]
     Empty { path: PathBuf },
@@ -128,11 +139,25 @@ impl Trial {
                     message: format!("{pw_us} is negative"),
                 });
             }
+            let t_s = num(ti, "t_s")?;
+            if let Some(previous) = rows.last().map(|r: &Row| r.t_s)
+                && t_s <= previous
+            {
+                return Err(TrialError::TimeOrder {
+                    path: path.into(),
+                    line: line_no,
+                    t_s,
+                    previous,
+                });
+            }
             rows.push(Row {
-                t_s: num(ti, "t_s")?,
+                t_s,
                 pw_us,
                 z_nm: num(zi, "z_nm")?,
-                truth_nm: truth.map(|t| num(t, "truth_nm")).transpose()?,
+                truth_nm: truth
+                    .filter(|&t| !fields[t].is_empty())
+                    .map(|t| num(t, "truth_nm"))
+                    .transpose()?,
                 disturbed: false,
             });
         }
@@ -229,6 +254,10 @@ mod tests {
         assert!(!t.has_truth());
         let t = parse("t_s,pw_us,z_nm,truth_nm\n0,0,0.01,0.0\n").unwrap();
         assert_eq!(t.rows[0].truth_nm, Some(0.0));
+        // An empty truth field: that row's truth is unknown.
+        let t = parse("t_s,pw_us,z_nm,truth_nm\n0,0,0.01,0.5\n0.01,0,0.01,\n").unwrap();
+        assert_eq!(t.rows[0].truth_nm, Some(0.5));
+        assert_eq!(t.rows[1].truth_nm, None);
     }
 
     #[test]
@@ -252,6 +281,18 @@ mod tests {
             (
                 "t_s,pw_us,z_nm\n0,-5,0\n",
                 "line 2: column `pw_us`: -5 is negative",
+            ),
+            (
+                "t_s,pw_us,z_nm\n0.01,0,0\n\n0.01,0,0\n",
+                "line 4: column `t_s`: 0.01 s is not after the previous row's 0.01 s",
+            ),
+            (
+                "t_s,pw_us,z_nm\n0.02,0,0\n0.01,0,0\n",
+                "line 3: column `t_s`: 0.01 s is not after the previous row's 0.02 s",
+            ),
+            (
+                "t_s,pw_us,z_nm\n,0,0\n",
+                "line 2: column `t_s`: '' is not a number",
             ),
         ];
         for (text, expected) in cases {
