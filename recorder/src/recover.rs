@@ -375,6 +375,69 @@ mod tests {
         std::fs::remove_dir_all(&d).unwrap();
     }
 
+    /// One MCAP record: opcode, length, body.
+    fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![opcode];
+        r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        r.extend_from_slice(body);
+        r
+    }
+
+    fn string(s: &str) -> Vec<u8> {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend_from_slice(s.as_bytes());
+        b
+    }
+
+    /// Sound records the writer of the output refuses (a channel on a schema never declared):
+    /// the copy ends there as damage, and what came before is a finished file. (It used to fail
+    /// with the output half-written.)
+    #[test]
+    fn a_record_the_copy_refuses_ends_it_as_damage() {
+        let mut file = mcap::MAGIC.to_vec();
+        file.extend(record(
+            0x01,
+            &[string("ros2"), string("hand-made")].concat(),
+        ));
+        let channel = |id: u16, schema: u16, topic: &str| {
+            let body = [
+                id.to_le_bytes().to_vec(),
+                schema.to_le_bytes().to_vec(),
+                string(topic),
+                string("cdr"),
+                0u32.to_le_bytes().to_vec(),
+            ];
+            record(0x04, &body.concat())
+        };
+        let message = |channel: u16, seq: u32| {
+            let mut body = channel.to_le_bytes().to_vec();
+            body.extend_from_slice(&seq.to_le_bytes());
+            body.extend_from_slice(&[0u8; 16]);
+            body.extend_from_slice(b"data");
+            record(0x05, &body)
+        };
+        file.extend(channel(1, 0, "/other"));
+        file.extend(message(1, 0));
+        file.extend(channel(2, 9, "/unknown-schema"));
+        file.extend(message(1, 1));
+        let (report, out) = recover_bytes(
+            Path::new("made.mcap"),
+            &file,
+            std::io::Cursor::new(Vec::new()),
+        )
+        .unwrap();
+        assert_eq!((report.channels, report.messages), (1, 1), "{report}");
+        assert!(!report.complete);
+        let damage = report.damage.unwrap_or_default();
+        assert!(
+            damage.contains("refuses") && damage.contains("/unknown-schema"),
+            "{damage}"
+        );
+        let out = out.into_inner();
+        assert!(mcap::Summary::read(&out).unwrap().is_some());
+        assert_eq!(mcap::MessageStream::new(&out).unwrap().count(), 1);
+    }
+
     #[test]
     fn a_finished_recording_comes_back_whole_and_bad_inputs_are_errors() {
         let d = dir("finished");
