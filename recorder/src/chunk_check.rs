@@ -10,6 +10,11 @@
 //! [`first_bad_chunk`] walks the top-level records and reads each chunk on its own. Only the
 //! chunks' records are covered: metadata records carry no CRC, attachments their own (which mcap
 //! checks).
+//!
+//! Before mcap parses a record, [`check_field_lengths`] checks every length prefix inside it
+//! against the record's end: mcap (through binrw) reserves a string's declared length before
+//! reading it, so a damaged length in a 100-byte record asked for up to 4 GiB (found by the
+//! `recording_read` fuzz target), and it slices an attachment's body assuming its CRC fits.
 
 use mcap::McapError;
 use mcap::records::{Record, op};
@@ -50,8 +55,25 @@ impl std::fmt::Debug for CheckedRecords<'_> {
     }
 }
 
+/// Why a record could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error(transparent)]
+    Mcap(#[from] McapError),
+    /// A length inside a record runs past the record's end.
+    #[error(
+        "a {record} record's {field} declares {declared} bytes, but only {available} are left in the record"
+    )]
+    FieldPastEnd {
+        record: &'static str,
+        field: &'static str,
+        declared: u64,
+        available: u64,
+    },
+}
+
 impl Iterator for CheckedRecords<'_> {
-    type Item = Result<Record<'static>, McapError>;
+    type Item = Result<Record<'static>, RecordError>;
 
     fn next(&mut self) -> Option<Self::Item> {
         if self.failed {
@@ -67,15 +89,146 @@ impl Iterator for CheckedRecords<'_> {
                     self.buf = &self.buf[n..];
                     continue;
                 }
-                Ok(LinearReadEvent::Record { data, opcode }) => {
-                    mcap::parse_record(opcode, data).map(Record::into_owned)
-                }
-                Err(e) => Err(e),
+                Ok(LinearReadEvent::Record { data, opcode }) => check_field_lengths(opcode, data)
+                    .and_then(|()| Ok(mcap::parse_record(opcode, data)?.into_owned())),
+                Err(e) => Err(e.into()),
             };
             self.failed = out.is_err();
             return Some(out);
         }
         None
+    }
+}
+
+/// Reads a record body's fields in order, checking each length prefix against what is left.
+struct Fields<'a> {
+    record: &'static str,
+    rest: &'a [u8],
+}
+
+impl Fields<'_> {
+    fn past_end(&self, field: &'static str, declared: u64) -> RecordError {
+        RecordError::FieldPastEnd {
+            record: self.record,
+            field,
+            declared,
+            available: self.rest.len() as u64,
+        }
+    }
+
+    /// Skips `n` fixed bytes.
+    fn fixed(&mut self, field: &'static str, n: usize) -> Result<(), RecordError> {
+        match self.rest.get(n..) {
+            Some(rest) => {
+                self.rest = rest;
+                Ok(())
+            }
+            None => Err(self.past_end(field, n as u64)),
+        }
+    }
+
+    /// A little-endian length of `N` bytes (4 or 8).
+    fn length<const N: usize>(&mut self, field: &'static str) -> Result<u64, RecordError> {
+        let bytes: [u8; N] = self
+            .rest
+            .get(..N)
+            .and_then(|b| b.try_into().ok())
+            .ok_or_else(|| self.past_end(field, N as u64))?;
+        self.rest = &self.rest[N..];
+        let mut wide = [0u8; 8];
+        wide[..N].copy_from_slice(&bytes);
+        Ok(u64::from_le_bytes(wide))
+    }
+
+    /// `n` bytes of content whose length was declared in the record.
+    fn declared(&mut self, field: &'static str, n: u64) -> Result<(), RecordError> {
+        match usize::try_from(n).ok().and_then(|n| self.rest.get(n..)) {
+            Some(rest) => {
+                self.rest = rest;
+                Ok(())
+            }
+            None => Err(self.past_end(field, n)),
+        }
+    }
+
+    /// A string: u32 length, then its bytes.
+    fn string(&mut self, field: &'static str) -> Result<(), RecordError> {
+        let n = self.length::<4>(field)?;
+        self.declared(field, n)
+    }
+
+    /// A string-to-string map: u32 length in bytes, then key and value strings.
+    fn string_map(&mut self, field: &'static str) -> Result<(), RecordError> {
+        let n = self.length::<4>(field)?;
+        let start = self.rest.len();
+        if n > start as u64 {
+            return Err(self.past_end(field, n));
+        }
+        while ((start - self.rest.len()) as u64) < n {
+            self.string(field)?;
+            self.string(field)?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks every length prefix of a record that mcap would trust before reading it: the strings
+/// and maps of the records the readers parse, and an attachment's data and CRC.
+pub fn check_field_lengths(opcode: u8, body: &[u8]) -> Result<(), RecordError> {
+    let f = |record| Fields { record, rest: body };
+    match opcode {
+        op::HEADER => {
+            let mut r = f("header");
+            r.string("profile")?;
+            r.string("library")
+        }
+        op::SCHEMA => {
+            let mut r = f("schema");
+            r.fixed("id", 2)?;
+            r.string("name")?;
+            r.string("encoding")
+        }
+        op::CHANNEL => {
+            let mut r = f("channel");
+            r.fixed("ids", 4)?;
+            r.string("topic")?;
+            r.string("message encoding")?;
+            r.string_map("metadata")
+        }
+        op::METADATA => {
+            let mut r = f("metadata");
+            r.string("name")?;
+            r.string_map("metadata")
+        }
+        op::ATTACHMENT => {
+            let mut r = f("attachment");
+            r.fixed("times", 16)?;
+            r.string("name")?;
+            r.string("media type")?;
+            let n = r.length::<8>("data length")?;
+            r.declared("data", n)?;
+            r.fixed("crc", 4)
+        }
+        op::ATTACHMENT_INDEX => {
+            let mut r = f("attachment index");
+            r.fixed("offsets, times and size", 40)?;
+            r.string("name")?;
+            r.string("media type")
+        }
+        op::METADATA_INDEX => {
+            let mut r = f("metadata index");
+            r.fixed("offset and length", 16)?;
+            r.string("name")
+        }
+        op::CHUNK_INDEX => {
+            let mut r = f("chunk index");
+            r.fixed("times and offsets", 32)?;
+            let n = r.length::<4>("message index offsets")?;
+            r.declared("message index offsets", n)?;
+            r.fixed("message index length", 8)?;
+            r.string("compression")
+        }
+        _ => Ok(()),
     }
 }
 
@@ -149,7 +302,7 @@ pub fn first_bad_chunk(buf: &[u8]) -> Option<BadChunk> {
 /// Reads a file made of the magic and one chunk record, CRC checked.
 fn check_one(file: &[u8]) -> Option<ChunkProblem> {
     match checked_records(file).find_map(Result::err)? {
-        McapError::BadChunkCrc { saved, calculated } => {
+        RecordError::Mcap(McapError::BadChunkCrc { saved, calculated }) => {
             Some(ChunkProblem::Crc { saved, calculated })
         }
         e => Some(ChunkProblem::Unreadable(e.to_string())),
@@ -212,6 +365,63 @@ pub(crate) mod tests {
             pos = end;
         }
         out
+    }
+
+    /// One MCAP record: opcode, length, body.
+    fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![opcode];
+        r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        r.extend_from_slice(body);
+        r
+    }
+
+    fn string(s: &str) -> Vec<u8> {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend_from_slice(s.as_bytes());
+        b
+    }
+
+    /// The first error reading `records` after the magic and a header.
+    fn first_error(records: &[u8]) -> String {
+        let mut file = mcap::MAGIC.to_vec();
+        file.extend(record(op::HEADER, &[string("ros2"), string("t")].concat()));
+        file.extend_from_slice(records);
+        let e = checked_records(&file).find_map(Result::err);
+        e.map(|e| e.to_string()).unwrap_or_default()
+    }
+
+    /// Regression (the `recording_read` fuzz target): a metadata record whose map holds a
+    /// string of a declared 4 GiB made mcap reserve 4 GiB (libFuzzer: out of memory). It is
+    /// now an error naming the record and the field, before mcap sees it.
+    #[test]
+    fn a_length_past_its_record_is_an_error_not_an_allocation() {
+        let mut map = string("key");
+        map.extend_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+        map.extend_from_slice(b"tail");
+        let mut body = string("config");
+        body.extend_from_slice(&(map.len() as u32).to_le_bytes());
+        body.extend(map);
+        let text = first_error(&record(op::METADATA, &body));
+        assert!(
+            text.contains("metadata record's metadata declares 4294967280 bytes"),
+            "{text}"
+        );
+        let channel = [&[1, 0, 1, 0][..], &0xFFFF_FFFFu32.to_le_bytes(), b"/fes/x"].concat();
+        let text = first_error(&record(op::CHANNEL, &channel));
+        assert!(text.contains("channel record's topic"), "{text}");
+    }
+
+    /// mcap slices an attachment's body up to its CRC: one too short for the CRC after its
+    /// data panicked inside mcap. Now it is an error.
+    #[test]
+    fn an_attachment_too_short_for_its_crc_is_an_error_not_a_panic() {
+        let mut body = vec![0u8; 16];
+        body.extend(string("a.json"));
+        body.extend(string("application/json"));
+        body.extend_from_slice(&0u64.to_le_bytes());
+        body.extend_from_slice(&[0, 0]);
+        let text = first_error(&record(op::ATTACHMENT, &body));
+        assert!(text.contains("attachment record's crc"), "{text}");
     }
 
     #[test]

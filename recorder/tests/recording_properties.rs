@@ -88,13 +88,10 @@ fn write(compression: &str, per_chunk: &[usize], finished: bool) -> Written {
         rec.flush().unwrap();
         flushes.push((sink.0.borrow().len(), samples.len()));
     }
-    if finished {
-        rec.finish().unwrap();
-    } else {
-        // Killed after its last flush: no summary, and Drop's finish skipped.
-        std::mem::forget(rec);
-    }
-    let bytes = sink.0.take();
+    // Killed after its last flush: what the sink holds now, without the summary finish writes.
+    let killed = sink.0.borrow().clone();
+    rec.finish().unwrap();
+    let bytes = if finished { sink.0.take() } else { killed };
     Written {
         bytes,
         flushes,
