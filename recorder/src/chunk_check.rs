@@ -28,8 +28,12 @@ pub const RECORD_LIMIT: usize = 64 << 20;
 /// unpacked, each chunk CRC-checked before its first record is returned. Ends after the first
 /// error.
 pub fn checked_records(buf: &[u8]) -> CheckedRecords<'_> {
+    // The reader is fed only up to the first chunk it cannot walk safely; reaching there is an
+    // error.
+    let overrun = first_overrun_chunk(buf);
     CheckedRecords {
-        buf,
+        buf: overrun.map_or(buf, |at| &buf[..at]),
+        overrun,
         reader: LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_skip_end_magic(true)
@@ -43,6 +47,8 @@ pub fn checked_records(buf: &[u8]) -> CheckedRecords<'_> {
 /// See [`checked_records`].
 pub struct CheckedRecords<'a> {
     buf: &'a [u8],
+    /// Offset of the first uncompressed chunk whose records overrun it, where `buf` was cut.
+    overrun: Option<usize>,
     reader: LinearReader,
     failed: bool,
 }
@@ -70,6 +76,9 @@ pub enum RecordError {
         declared: u64,
         available: u64,
     },
+    /// The records inside an uncompressed chunk do not end where the chunk ends.
+    #[error("the records of the uncompressed chunk at byte {offset} run past its end")]
+    ChunkOverrun { offset: u64 },
 }
 
 impl Iterator for CheckedRecords<'_> {
@@ -96,8 +105,80 @@ impl Iterator for CheckedRecords<'_> {
             self.failed = out.is_err();
             return Some(out);
         }
-        None
+        self.failed = true;
+        // Everything before the overrunning chunk was read; the chunk itself is the error.
+        self.overrun.map(|offset| {
+            Err(RecordError::ChunkOverrun {
+                offset: offset as u64,
+            })
+        })
     }
+}
+
+/// The offset of the first uncompressed chunk whose records do not tile it exactly (one ends
+/// past the chunk, or the chunk ends inside a record's prefix). mcap's reader walks such a
+/// chunk's records by their own lengths and subtracts each from what is left of the chunk: an
+/// overrun underflowed (a panic with overflow checks, found by the `recording_read` fuzz target,
+/// and otherwise a reader that runs on past the chunk). Compressed chunks are decompressed
+/// whole and CRC-checked before their records are walked, so they are not at risk. The walk
+/// stops where the file stops being walkable (a cut-off record, an unknown opcode): the reader
+/// reports that itself.
+fn first_overrun_chunk(buf: &[u8]) -> Option<usize> {
+    let mut pos = mcap::MAGIC.len();
+    while pos + RECORD_PREFIX <= buf.len() {
+        let opcode = buf[pos];
+        if !(op::HEADER..=op::DATA_END).contains(&opcode) || opcode == op::FOOTER {
+            return None;
+        }
+        let len = u64::from_le_bytes(buf[pos + 1..pos + RECORD_PREFIX].try_into().unwrap());
+        let end = usize::try_from(len)
+            .ok()
+            .and_then(|l| (pos + RECORD_PREFIX).checked_add(l))
+            .filter(|&end| end <= buf.len())?;
+        if opcode == op::CHUNK && !uncompressed_records_tile(&buf[pos + RECORD_PREFIX..end]) {
+            return Some(pos);
+        }
+        pos = end;
+    }
+    None
+}
+
+/// False if `body` (a chunk record's body) is uncompressed and its records do not end exactly
+/// where its records section ends; true otherwise (compressed, or a header mcap itself refuses).
+fn uncompressed_records_tile(body: &[u8]) -> bool {
+    let mut f = Fields {
+        record: "chunk",
+        rest: body,
+    };
+    // Start and end time, uncompressed size, CRC, then the compression and the records' length.
+    let records = f.fixed("header", 28).and_then(|()| {
+        let name = f.length::<4>("compression")?;
+        if name != 0 {
+            return Ok(None);
+        }
+        let n = f.length::<8>("records length")?;
+        Ok(usize::try_from(n).ok().and_then(|n| f.rest.get(..n)))
+    });
+    let Ok(Some(mut records)) = records else {
+        return true;
+    };
+    while !records.is_empty() {
+        let Some(len) = records
+            .get(1..RECORD_PREFIX)
+            .map(|b| u64::from_le_bytes(b.try_into().unwrap()))
+        else {
+            return false;
+        };
+        match usize::try_from(len)
+            .ok()
+            .and_then(|l| l.checked_add(RECORD_PREFIX))
+            .and_then(|n| records.get(n..))
+        {
+            Some(rest) => records = rest,
+            None => return false,
+        }
+    }
+    true
 }
 
 /// Reads a record body's fields in order, checking each length prefix against what is left.
@@ -305,6 +386,10 @@ fn check_one(file: &[u8]) -> Option<ChunkProblem> {
         RecordError::Mcap(McapError::BadChunkCrc { saved, calculated }) => {
             Some(ChunkProblem::Crc { saved, calculated })
         }
+        // Its offset in `file` is meaningless to the caller, who names the chunk.
+        RecordError::ChunkOverrun { .. } => Some(ChunkProblem::Unreadable(
+            "its records run past its end".into(),
+        )),
         e => Some(ChunkProblem::Unreadable(e.to_string())),
     }
 }
@@ -409,6 +494,32 @@ pub(crate) mod tests {
         let channel = [&[1, 0, 1, 0][..], &0xFFFF_FFFFu32.to_le_bytes(), b"/fes/x"].concat();
         let text = first_error(&record(op::CHANNEL, &channel));
         assert!(text.contains("channel record's topic"), "{text}");
+    }
+
+    /// Regression (the `recording_read` fuzz target): an uncompressed chunk whose first record
+    /// claims more bytes than the chunk holds made mcap's reader subtract past zero (a panic
+    /// with overflow checks). Now the records before it are read, and the chunk is an error
+    /// named by its offset, and by index in the reader's and recover's messages.
+    #[test]
+    fn an_uncompressed_chunk_whose_records_overrun_it_is_an_error_not_a_panic() {
+        let good = three_chunks("none");
+        let spans = chunk_spans(&good);
+        let (offset, records) = spans[1].clone();
+        for grow in [1u64, 9, 1 << 40] {
+            let mut bad = good.clone();
+            let at = records.start + 1..records.start + RECORD_PREFIX;
+            let len = u64::from_le_bytes(bad[at.clone()].try_into().unwrap());
+            bad[at].copy_from_slice(&(len + grow).to_le_bytes());
+            let errors: Vec<_> = checked_records(&bad).filter_map(Result::err).collect();
+            assert!(
+                matches!(errors[..], [RecordError::ChunkOverrun { offset: o }] if o == offset as u64),
+                "grow {grow}: {errors:?}"
+            );
+            assert_eq!(messages(&bad), messages(&good)[..10], "grow {grow}");
+            let b = first_bad_chunk(&bad).expect("the chunk is named");
+            assert_eq!((b.index, b.offset), (1, offset as u64), "grow {grow}");
+            assert!(b.to_string().contains("run past its end"), "{b}");
+        }
     }
 
     /// mcap slices an attachment's body up to its CRC: one too short for the CRC after its
