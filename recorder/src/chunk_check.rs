@@ -119,10 +119,11 @@ impl Iterator for CheckedRecords<'_> {
 /// past the chunk, or the chunk ends inside a record's prefix). mcap's reader walks such a
 /// chunk's records by their own lengths and subtracts each from what is left of the chunk: an
 /// overrun underflowed (a panic with overflow checks, found by the `recording_read` fuzz target,
-/// and otherwise a reader that runs on past the chunk). Compressed chunks are decompressed
-/// whole and CRC-checked before their records are walked, so they are not at risk. The walk
-/// stops where the file stops being walkable (a cut-off record, an unknown opcode): the reader
-/// reports that itself.
+/// and otherwise a reader that runs on past the chunk). A chunk is at risk when it has no CRC
+/// (0) to be checked before its records are walked; compressed chunks are decompressed whole
+/// first, but are checked the same way when uncompressed. A chunk cut off by the end of the
+/// file is checked as far as it goes: the reader walks it as its bytes arrive. The walk stops
+/// where the file stops being walkable (an unknown opcode): the reader reports that itself.
 fn first_overrun_chunk(buf: &[u8]) -> Option<usize> {
     let mut pos = mcap::MAGIC.len();
     while pos + RECORD_PREFIX <= buf.len() {
@@ -133,50 +134,59 @@ fn first_overrun_chunk(buf: &[u8]) -> Option<usize> {
         let len = u64::from_le_bytes(buf[pos + 1..pos + RECORD_PREFIX].try_into().unwrap());
         let end = usize::try_from(len)
             .ok()
-            .and_then(|l| (pos + RECORD_PREFIX).checked_add(l))
-            .filter(|&end| end <= buf.len())?;
-        if opcode == op::CHUNK && !uncompressed_records_tile(&buf[pos + RECORD_PREFIX..end]) {
+            .and_then(|l| (pos + RECORD_PREFIX).checked_add(l));
+        let available = &buf[pos + RECORD_PREFIX..end.unwrap_or(usize::MAX).min(buf.len())];
+        if opcode == op::CHUNK && !uncompressed_records_tile(available) {
             return Some(pos);
         }
-        pos = end;
+        match end {
+            Some(end) if end <= buf.len() => pos = end,
+            _ => return None,
+        }
     }
     None
 }
 
-/// False if `body` (a chunk record's body) is uncompressed and its records do not end exactly
-/// where its records section ends; true otherwise (compressed, or a header mcap itself refuses).
+/// False if `body` (a chunk record's body, or as much of it as the file holds) is uncompressed
+/// and a record in it runs past the end its header declares for the records, or that end falls
+/// inside a record's prefix; true otherwise (compressed, whole, or cut off by the file before any
+/// such overrun; a header mcap itself refuses).
 fn uncompressed_records_tile(body: &[u8]) -> bool {
     let mut f = Fields {
         record: "chunk",
         rest: body,
     };
     // Start and end time, uncompressed size, CRC, then the compression and the records' length.
-    let records = f.fixed("header", 28).and_then(|()| {
+    let declared = f.fixed("header", 28).and_then(|()| {
         let name = f.length::<4>("compression")?;
         if name != 0 {
             return Ok(None);
         }
-        let n = f.length::<8>("records length")?;
-        Ok(usize::try_from(n).ok().and_then(|n| f.rest.get(..n)))
+        f.length::<8>("records length").map(Some)
     });
-    let Ok(Some(mut records)) = records else {
+    let Ok(Some(declared)) = declared else {
         return true;
     };
-    while !records.is_empty() {
-        let Some(len) = records
-            .get(1..RECORD_PREFIX)
-            .map(|b| u64::from_le_bytes(b.try_into().unwrap()))
-        else {
+    // What is left of the declared records, and the bytes of them the file holds.
+    let mut left = declared;
+    let mut held = f.rest;
+    while left > 0 {
+        if left < RECORD_PREFIX as u64 {
+            return false;
+        }
+        let Some(prefix) = held.get(..RECORD_PREFIX) else {
+            // The file ends first: the reader stops there with an error of its own.
+            return true;
+        };
+        let len = u64::from_le_bytes(prefix[1..].try_into().unwrap());
+        let Some(size) = len.checked_add(RECORD_PREFIX as u64).filter(|&n| n <= left) else {
             return false;
         };
-        match usize::try_from(len)
+        left -= size;
+        held = usize::try_from(size)
             .ok()
-            .and_then(|l| l.checked_add(RECORD_PREFIX))
-            .and_then(|n| records.get(n..))
-        {
-            Some(rest) => records = rest,
-            None => return false,
-        }
+            .and_then(|n| held.get(n..))
+            .unwrap_or(&[]);
     }
     true
 }
@@ -496,29 +506,55 @@ pub(crate) mod tests {
         assert!(text.contains("channel record's topic"), "{text}");
     }
 
-    /// Regression (the `recording_read` fuzz target): an uncompressed chunk whose first record
-    /// claims more bytes than the chunk holds made mcap's reader subtract past zero (a panic
-    /// with overflow checks). Now the records before it are read, and the chunk is an error
-    /// named by its offset, and by index in the reader's and recover's messages.
+    /// Regression (the `recording_read` fuzz target): an uncompressed chunk without a CRC
+    /// (0: nothing to check before its records are walked) whose record claims more bytes than
+    /// the chunk holds made mcap's reader subtract past zero (a panic with overflow checks),
+    /// whole or cut off by the end of the file. Now the records before it are read, and the
+    /// chunk is an error named by its offset, and by index in the reader's and recover's
+    /// messages.
     #[test]
     fn an_uncompressed_chunk_whose_records_overrun_it_is_an_error_not_a_panic() {
         let good = three_chunks("none");
         let spans = chunk_spans(&good);
         let (offset, records) = spans[1].clone();
-        for grow in [1u64, 9, 1 << 40] {
+        let first_chunk = messages(&good)[..10].to_vec();
+        let first_len = u64::from_le_bytes(
+            good[records.start + 1..records.start + RECORD_PREFIX]
+                .try_into()
+                .unwrap(),
+        );
+        // Into the next chunk: the bytes are there, so mcap read the record and then subtracted.
+        let into_next =
+            (records.end - records.start) as u64 + 20 - RECORD_PREFIX as u64 - first_len;
+        // (grow the chunk's first record by, cut the file inside that record)
+        for (grow, cut) in [
+            (into_next, false),
+            (9_000u64, false),
+            (9_000, true),
+            (1 << 40, false),
+            (1, false),
+        ] {
             let mut bad = good.clone();
+            let crc = offset + RECORD_PREFIX + 24..offset + RECORD_PREFIX + 28;
+            bad[crc].fill(0);
             let at = records.start + 1..records.start + RECORD_PREFIX;
             let len = u64::from_le_bytes(bad[at.clone()].try_into().unwrap());
             bad[at].copy_from_slice(&(len + grow).to_le_bytes());
+            if cut {
+                bad.truncate(records.start + RECORD_PREFIX + 5);
+            }
+            let case = format!("grow {grow}, cut {cut}");
             let errors: Vec<_> = checked_records(&bad).filter_map(Result::err).collect();
             assert!(
                 matches!(errors[..], [RecordError::ChunkOverrun { offset: o }] if o == offset as u64),
-                "grow {grow}: {errors:?}"
+                "{case}: {errors:?}"
             );
-            assert_eq!(messages(&bad), messages(&good)[..10], "grow {grow}");
-            let b = first_bad_chunk(&bad).expect("the chunk is named");
-            assert_eq!((b.index, b.offset), (1, offset as u64), "grow {grow}");
-            assert!(b.to_string().contains("run past its end"), "{b}");
+            assert_eq!(messages(&bad), first_chunk, "{case}");
+            if !cut {
+                let b = first_bad_chunk(&bad).expect("the chunk is named");
+                assert_eq!((b.index, b.offset), (1, offset as u64), "{case}");
+                assert!(b.to_string().contains("run past its end"), "{b}");
+            }
         }
     }
 
