@@ -10,6 +10,11 @@
 //! [`first_bad_chunk`] walks the top-level records and reads each chunk on its own. Only the
 //! chunks' records are covered: metadata records carry no CRC, attachments their own (which mcap
 //! checks).
+//!
+//! Before mcap parses a record, [`check_field_lengths`] checks every length prefix inside it
+//! against the record's end: mcap (through binrw) reserves a string's declared length before
+//! reading it, so a damaged length in a 100-byte record asked for up to 4 GiB (found by the
+//! `recording_read` fuzz target), and it slices an attachment's body assuming its CRC fits.
 
 use mcap::McapError;
 use mcap::records::{Record, op};
@@ -23,8 +28,12 @@ pub const RECORD_LIMIT: usize = 64 << 20;
 /// unpacked, each chunk CRC-checked before its first record is returned. Ends after the first
 /// error.
 pub fn checked_records(buf: &[u8]) -> CheckedRecords<'_> {
+    // The reader is fed only up to the first chunk it cannot walk safely; reaching there is an
+    // error.
+    let overrun = first_overrun_chunk(buf);
     CheckedRecords {
-        buf,
+        buf: overrun.map_or(buf, |at| &buf[..at]),
+        overrun,
         reader: LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_skip_end_magic(true)
@@ -38,6 +47,8 @@ pub fn checked_records(buf: &[u8]) -> CheckedRecords<'_> {
 /// See [`checked_records`].
 pub struct CheckedRecords<'a> {
     buf: &'a [u8],
+    /// Offset of the first uncompressed chunk whose records overrun it, where `buf` was cut.
+    overrun: Option<usize>,
     reader: LinearReader,
     failed: bool,
 }
@@ -50,8 +61,28 @@ impl std::fmt::Debug for CheckedRecords<'_> {
     }
 }
 
+/// Why a record could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error(transparent)]
+    Mcap(#[from] McapError),
+    /// A length inside a record runs past the record's end.
+    #[error(
+        "a {record} record's {field} declares {declared} bytes, but only {available} are left in the record"
+    )]
+    FieldPastEnd {
+        record: &'static str,
+        field: &'static str,
+        declared: u64,
+        available: u64,
+    },
+    /// The records inside an uncompressed chunk do not end where the chunk ends.
+    #[error("the records of the uncompressed chunk at byte {offset} run past its end")]
+    ChunkOverrun { offset: u64 },
+}
+
 impl Iterator for CheckedRecords<'_> {
-    type Item = Result<Record<'static>, McapError>;
+    type Item = Result<Record<'static>, RecordError>;
 
     fn next(&mut self) -> Option<Self::Item> {
         if self.failed {
@@ -67,15 +98,228 @@ impl Iterator for CheckedRecords<'_> {
                     self.buf = &self.buf[n..];
                     continue;
                 }
-                Ok(LinearReadEvent::Record { data, opcode }) => {
-                    mcap::parse_record(opcode, data).map(Record::into_owned)
-                }
-                Err(e) => Err(e),
+                Ok(LinearReadEvent::Record { data, opcode }) => check_field_lengths(opcode, data)
+                    .and_then(|()| Ok(mcap::parse_record(opcode, data)?.into_owned())),
+                Err(e) => Err(e.into()),
             };
             self.failed = out.is_err();
             return Some(out);
         }
-        None
+        self.failed = true;
+        // Everything before the overrunning chunk was read; the chunk itself is the error.
+        self.overrun.map(|offset| {
+            Err(RecordError::ChunkOverrun {
+                offset: offset as u64,
+            })
+        })
+    }
+}
+
+/// The offset of the first uncompressed chunk whose records do not tile it exactly (one ends
+/// past the chunk, or the chunk ends inside a record's prefix). mcap's reader walks such a
+/// chunk's records by their own lengths and subtracts each from what is left of the chunk: an
+/// overrun underflowed (a panic with overflow checks, found by the `recording_read` fuzz target,
+/// and otherwise a reader that runs on past the chunk). A chunk is at risk when it has no CRC
+/// (0) to be checked before its records are walked; compressed chunks are decompressed whole
+/// first, but are checked the same way when uncompressed. A chunk cut off by the end of the
+/// file is checked as far as it goes: the reader walks it as its bytes arrive. The walk stops
+/// where the file stops being walkable (an unknown opcode): the reader reports that itself.
+fn first_overrun_chunk(buf: &[u8]) -> Option<usize> {
+    let mut pos = mcap::MAGIC.len();
+    while pos + RECORD_PREFIX <= buf.len() {
+        let opcode = buf[pos];
+        if !(op::HEADER..=op::DATA_END).contains(&opcode) || opcode == op::FOOTER {
+            return None;
+        }
+        let len = u64::from_le_bytes(buf[pos + 1..pos + RECORD_PREFIX].try_into().unwrap());
+        let end = usize::try_from(len)
+            .ok()
+            .and_then(|l| (pos + RECORD_PREFIX).checked_add(l));
+        let available = &buf[pos + RECORD_PREFIX..end.unwrap_or(usize::MAX).min(buf.len())];
+        if opcode == op::CHUNK && !uncompressed_records_tile(available) {
+            return Some(pos);
+        }
+        match end {
+            Some(end) if end <= buf.len() => pos = end,
+            _ => return None,
+        }
+    }
+    None
+}
+
+/// False if `body` (a chunk record's body, or as much of it as the file holds) is uncompressed
+/// and a record in it runs past the end its header declares for the records, or that end falls
+/// inside a record's prefix; true otherwise (compressed, whole, or cut off by the file before any
+/// such overrun; a header mcap itself refuses).
+fn uncompressed_records_tile(body: &[u8]) -> bool {
+    let mut f = Fields {
+        record: "chunk",
+        rest: body,
+    };
+    // Start and end time, uncompressed size, CRC, then the compression and the records' length.
+    let declared = f.fixed("header", 28).and_then(|()| {
+        let name = f.length::<4>("compression")?;
+        if name != 0 {
+            return Ok(None);
+        }
+        f.length::<8>("records length").map(Some)
+    });
+    let Ok(Some(declared)) = declared else {
+        return true;
+    };
+    // What is left of the declared records, and the bytes of them the file holds.
+    let mut left = declared;
+    let mut held = f.rest;
+    while left > 0 {
+        if left < RECORD_PREFIX as u64 {
+            return false;
+        }
+        let Some(prefix) = held.get(..RECORD_PREFIX) else {
+            // The file ends first: the reader stops there with an error of its own.
+            return true;
+        };
+        let len = u64::from_le_bytes(prefix[1..].try_into().unwrap());
+        let Some(size) = len.checked_add(RECORD_PREFIX as u64).filter(|&n| n <= left) else {
+            return false;
+        };
+        left -= size;
+        held = usize::try_from(size)
+            .ok()
+            .and_then(|n| held.get(n..))
+            .unwrap_or(&[]);
+    }
+    true
+}
+
+/// Reads a record body's fields in order, checking each length prefix against what is left.
+struct Fields<'a> {
+    record: &'static str,
+    rest: &'a [u8],
+}
+
+impl Fields<'_> {
+    fn past_end(&self, field: &'static str, declared: u64) -> RecordError {
+        RecordError::FieldPastEnd {
+            record: self.record,
+            field,
+            declared,
+            available: self.rest.len() as u64,
+        }
+    }
+
+    /// Skips `n` fixed bytes.
+    fn fixed(&mut self, field: &'static str, n: usize) -> Result<(), RecordError> {
+        match self.rest.get(n..) {
+            Some(rest) => {
+                self.rest = rest;
+                Ok(())
+            }
+            None => Err(self.past_end(field, n as u64)),
+        }
+    }
+
+    /// A little-endian length of `N` bytes (4 or 8).
+    fn length<const N: usize>(&mut self, field: &'static str) -> Result<u64, RecordError> {
+        let bytes: [u8; N] = self
+            .rest
+            .get(..N)
+            .and_then(|b| b.try_into().ok())
+            .ok_or_else(|| self.past_end(field, N as u64))?;
+        self.rest = &self.rest[N..];
+        let mut wide = [0u8; 8];
+        wide[..N].copy_from_slice(&bytes);
+        Ok(u64::from_le_bytes(wide))
+    }
+
+    /// `n` bytes of content whose length was declared in the record.
+    fn declared(&mut self, field: &'static str, n: u64) -> Result<(), RecordError> {
+        match usize::try_from(n).ok().and_then(|n| self.rest.get(n..)) {
+            Some(rest) => {
+                self.rest = rest;
+                Ok(())
+            }
+            None => Err(self.past_end(field, n)),
+        }
+    }
+
+    /// A string: u32 length, then its bytes.
+    fn string(&mut self, field: &'static str) -> Result<(), RecordError> {
+        let n = self.length::<4>(field)?;
+        self.declared(field, n)
+    }
+
+    /// A string-to-string map: u32 length in bytes, then key and value strings.
+    fn string_map(&mut self, field: &'static str) -> Result<(), RecordError> {
+        let n = self.length::<4>(field)?;
+        let start = self.rest.len();
+        if n > start as u64 {
+            return Err(self.past_end(field, n));
+        }
+        while ((start - self.rest.len()) as u64) < n {
+            self.string(field)?;
+            self.string(field)?;
+        }
+        Ok(())
+    }
+}
+
+/// Checks every length prefix of a record that mcap would trust before reading it: the strings
+/// and maps of the records the readers parse, and an attachment's data and CRC.
+pub fn check_field_lengths(opcode: u8, body: &[u8]) -> Result<(), RecordError> {
+    let f = |record| Fields { record, rest: body };
+    match opcode {
+        op::HEADER => {
+            let mut r = f("header");
+            r.string("profile")?;
+            r.string("library")
+        }
+        op::SCHEMA => {
+            let mut r = f("schema");
+            r.fixed("id", 2)?;
+            r.string("name")?;
+            r.string("encoding")
+        }
+        op::CHANNEL => {
+            let mut r = f("channel");
+            r.fixed("ids", 4)?;
+            r.string("topic")?;
+            r.string("message encoding")?;
+            r.string_map("metadata")
+        }
+        op::METADATA => {
+            let mut r = f("metadata");
+            r.string("name")?;
+            r.string_map("metadata")
+        }
+        op::ATTACHMENT => {
+            let mut r = f("attachment");
+            r.fixed("times", 16)?;
+            r.string("name")?;
+            r.string("media type")?;
+            let n = r.length::<8>("data length")?;
+            r.declared("data", n)?;
+            r.fixed("crc", 4)
+        }
+        op::ATTACHMENT_INDEX => {
+            let mut r = f("attachment index");
+            r.fixed("offsets, times and size", 40)?;
+            r.string("name")?;
+            r.string("media type")
+        }
+        op::METADATA_INDEX => {
+            let mut r = f("metadata index");
+            r.fixed("offset and length", 16)?;
+            r.string("name")
+        }
+        op::CHUNK_INDEX => {
+            let mut r = f("chunk index");
+            r.fixed("times and offsets", 32)?;
+            let n = r.length::<4>("message index offsets")?;
+            r.declared("message index offsets", n)?;
+            r.fixed("message index length", 8)?;
+            r.string("compression")
+        }
+        _ => Ok(()),
     }
 }
 
@@ -149,9 +393,13 @@ pub fn first_bad_chunk(buf: &[u8]) -> Option<BadChunk> {
 /// Reads a file made of the magic and one chunk record, CRC checked.
 fn check_one(file: &[u8]) -> Option<ChunkProblem> {
     match checked_records(file).find_map(Result::err)? {
-        McapError::BadChunkCrc { saved, calculated } => {
+        RecordError::Mcap(McapError::BadChunkCrc { saved, calculated }) => {
             Some(ChunkProblem::Crc { saved, calculated })
         }
+        // Its offset in `file` is meaningless to the caller, who names the chunk.
+        RecordError::ChunkOverrun { .. } => Some(ChunkProblem::Unreadable(
+            "its records run past its end".into(),
+        )),
         e => Some(ChunkProblem::Unreadable(e.to_string())),
     }
 }
@@ -212,6 +460,115 @@ pub(crate) mod tests {
             pos = end;
         }
         out
+    }
+
+    /// One MCAP record: opcode, length, body.
+    fn record(opcode: u8, body: &[u8]) -> Vec<u8> {
+        let mut r = vec![opcode];
+        r.extend_from_slice(&(body.len() as u64).to_le_bytes());
+        r.extend_from_slice(body);
+        r
+    }
+
+    fn string(s: &str) -> Vec<u8> {
+        let mut b = (s.len() as u32).to_le_bytes().to_vec();
+        b.extend_from_slice(s.as_bytes());
+        b
+    }
+
+    /// The first error reading `records` after the magic and a header.
+    fn first_error(records: &[u8]) -> String {
+        let mut file = mcap::MAGIC.to_vec();
+        file.extend(record(op::HEADER, &[string("ros2"), string("t")].concat()));
+        file.extend_from_slice(records);
+        let e = checked_records(&file).find_map(Result::err);
+        e.map(|e| e.to_string()).unwrap_or_default()
+    }
+
+    /// Regression (the `recording_read` fuzz target): a metadata record whose map holds a
+    /// string of a declared 4 GiB made mcap reserve 4 GiB (libFuzzer: out of memory). It is
+    /// now an error naming the record and the field, before mcap sees it.
+    #[test]
+    fn a_length_past_its_record_is_an_error_not_an_allocation() {
+        let mut map = string("key");
+        map.extend_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+        map.extend_from_slice(b"tail");
+        let mut body = string("config");
+        body.extend_from_slice(&(map.len() as u32).to_le_bytes());
+        body.extend(map);
+        let text = first_error(&record(op::METADATA, &body));
+        assert!(
+            text.contains("metadata record's metadata declares 4294967280 bytes"),
+            "{text}"
+        );
+        let channel = [&[1, 0, 1, 0][..], &0xFFFF_FFFFu32.to_le_bytes(), b"/fes/x"].concat();
+        let text = first_error(&record(op::CHANNEL, &channel));
+        assert!(text.contains("channel record's topic"), "{text}");
+    }
+
+    /// Regression (the `recording_read` fuzz target): an uncompressed chunk without a CRC
+    /// (0: nothing to check before its records are walked) whose record claims more bytes than
+    /// the chunk holds made mcap's reader subtract past zero (a panic with overflow checks),
+    /// whole or cut off by the end of the file. Now the records before it are read, and the
+    /// chunk is an error named by its offset, and by index in the reader's and recover's
+    /// messages.
+    #[test]
+    fn an_uncompressed_chunk_whose_records_overrun_it_is_an_error_not_a_panic() {
+        let good = three_chunks("none");
+        let spans = chunk_spans(&good);
+        let (offset, records) = spans[1].clone();
+        let first_chunk = messages(&good)[..10].to_vec();
+        let first_len = u64::from_le_bytes(
+            good[records.start + 1..records.start + RECORD_PREFIX]
+                .try_into()
+                .unwrap(),
+        );
+        // Into the next chunk: the bytes are there, so mcap read the record and then subtracted.
+        let into_next =
+            (records.end - records.start) as u64 + 20 - RECORD_PREFIX as u64 - first_len;
+        // (grow the chunk's first record by, cut the file inside that record)
+        for (grow, cut) in [
+            (into_next, false),
+            (9_000u64, false),
+            (9_000, true),
+            (1 << 40, false),
+            (1, false),
+        ] {
+            let mut bad = good.clone();
+            let crc = offset + RECORD_PREFIX + 24..offset + RECORD_PREFIX + 28;
+            bad[crc].fill(0);
+            let at = records.start + 1..records.start + RECORD_PREFIX;
+            let len = u64::from_le_bytes(bad[at.clone()].try_into().unwrap());
+            bad[at].copy_from_slice(&(len + grow).to_le_bytes());
+            if cut {
+                bad.truncate(records.start + RECORD_PREFIX + 5);
+            }
+            let case = format!("grow {grow}, cut {cut}");
+            let errors: Vec<_> = checked_records(&bad).filter_map(Result::err).collect();
+            assert!(
+                matches!(errors[..], [RecordError::ChunkOverrun { offset: o }] if o == offset as u64),
+                "{case}: {errors:?}"
+            );
+            assert_eq!(messages(&bad), first_chunk, "{case}");
+            if !cut {
+                let b = first_bad_chunk(&bad).expect("the chunk is named");
+                assert_eq!((b.index, b.offset), (1, offset as u64), "{case}");
+                assert!(b.to_string().contains("run past its end"), "{b}");
+            }
+        }
+    }
+
+    /// mcap slices an attachment's body up to its CRC: one too short for the CRC after its
+    /// data panicked inside mcap. Now it is an error.
+    #[test]
+    fn an_attachment_too_short_for_its_crc_is_an_error_not_a_panic() {
+        let mut body = vec![0u8; 16];
+        body.extend(string("a.json"));
+        body.extend(string("application/json"));
+        body.extend_from_slice(&0u64.to_le_bytes());
+        body.extend_from_slice(&[0, 0]);
+        let text = first_error(&record(op::ATTACHMENT, &body));
+        assert!(text.contains("attachment record's crc"), "{text}");
     }
 
     #[test]
