@@ -135,6 +135,7 @@ fn dump(log: &SessionLog) -> anyhow::Result<()> {
     topic(&mut out, &log.commands)?;
     topic(&mut out, &log.calibrations)?;
     topic(&mut out, &log.statuses)?;
+    topic(&mut out, &log.links)?;
     out.flush()?;
     Ok(())
 }

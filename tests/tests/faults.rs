@@ -251,7 +251,26 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
                 .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
             "rep {rep}: stimulation after the watchdog stop"
         );
-        if let Some(t_off) = t_off {
+        // The dead controller's last command may itself have turned stimulation off (pulse
+        // width 0 asked for, e.g. a step of the protocol or an estimate missing): then the
+        // first sample after the kill, which reports the drive of the period the kill fell in,
+        // already has none, and the watchdog's trip later stops nothing. There is no stop to
+        // time then; that it stayed off is checked above.
+        let last_asked_none = obs
+            .seen_commands
+            .iter()
+            .rfind(|c| c.t_publish_ns < t_kill)
+            .is_some_and(|c| c.pw_us == 0.0);
+        let off_at_kill = last_asked_none
+            && obs
+                .seen
+                .iter()
+                .find(|s| s.t_sample_ns > t_kill)
+                .is_some_and(|s| s.pw_us == 0.0);
+        if off_at_kill {
+            eprintln!("rep {rep}: stimulation was off at the kill (the last command asked for 0)");
+        }
+        if let Some(t_off) = t_off.filter(|_| !off_at_kill) {
             // What a slow stop looked like, for the person reading a failure.
             let slow = t_off - t_kill > WATCHDOG_NS + SLACK_NS;
             let last_cmd = obs.seen_commands.iter().rfind(|c| c.t_publish_ns < t_kill);
