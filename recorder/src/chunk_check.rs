@@ -122,13 +122,14 @@ impl Iterator for CheckedRecords<'_> {
 /// and otherwise a reader that runs on past the chunk). A chunk is at risk when it has no CRC
 /// (0) to be checked before its records are walked; compressed chunks are decompressed whole
 /// first, but are checked the same way when uncompressed. A chunk cut off by the end of the
-/// file is checked as far as it goes: the reader walks it as its bytes arrive. The walk stops
-/// where the file stops being walkable (an unknown opcode): the reader reports that itself.
+/// file is checked as far as it goes: the reader walks it as its bytes arrive. Like the reader,
+/// the walk steps over records of any opcode (MCAP readers skip the ones they do not know; the
+/// fuzz target found a chunk behind one) and stops at the footer.
 fn first_overrun_chunk(buf: &[u8]) -> Option<usize> {
     let mut pos = mcap::MAGIC.len();
     while pos + RECORD_PREFIX <= buf.len() {
         let opcode = buf[pos];
-        if !(op::HEADER..=op::DATA_END).contains(&opcode) || opcode == op::FOOTER {
+        if opcode == op::FOOTER {
             return None;
         }
         let len = u64::from_le_bytes(buf[pos + 1..pos + RECORD_PREFIX].try_into().unwrap());
@@ -548,6 +549,17 @@ pub(crate) mod tests {
             assert!(
                 matches!(errors[..], [RecordError::ChunkOverrun { offset: o }] if o == offset as u64),
                 "{case}: {errors:?}"
+            );
+            // Behind a record of an opcode MCAP does not define, which readers step over.
+            let unknown = record(0x21, b"private");
+            let mut behind = bad[..offset].to_vec();
+            behind.extend_from_slice(&unknown);
+            behind.extend_from_slice(&bad[offset..]);
+            let errors: Vec<_> = checked_records(&behind).filter_map(Result::err).collect();
+            let moved = (offset + unknown.len()) as u64;
+            assert!(
+                matches!(errors[..], [RecordError::ChunkOverrun { offset: o }] if o == moved),
+                "{case}, behind an unknown record: {errors:?}"
             );
             assert_eq!(messages(&bad), first_chunk, "{case}");
             if !cut {
