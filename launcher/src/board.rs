@@ -11,11 +11,10 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{Context, bail};
 use fes_shared::shutdown::SUPERVISOR_ENV;
-use rustix::process::{Pid, Signal, kill_process};
 
 /// How long a board may take to offer its pty (QEMU loads the firmware first).
 const PTY_TIMEOUT: Duration = Duration::from_secs(10);
@@ -195,25 +194,13 @@ impl Board {
 
     /// SIGTERM by PID, then waits, then SIGKILL.
     pub fn stop(&mut self) -> ExitStatus {
-        if self.poll().is_none()
-            && let Some(pid) = Pid::from_raw(self.child.id() as i32)
-        {
-            let _ = kill_process(pid, Signal::TERM);
+        if let Some(st) = self.poll() {
+            return st;
         }
-        let start = Instant::now();
-        loop {
-            if let Some(st) = self.poll() {
-                return st;
-            }
-            if start.elapsed() > STOP_TIMEOUT {
-                self.killed = true;
-                let _ = self.child.kill();
-                let st = self.child.wait().expect("wait for a killed board");
-                self.exit = Some(st);
-                return st;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
+        let (st, killed) = crate::supervisor::stop_child(&mut self.child, STOP_TIMEOUT, || {});
+        self.exit = Some(st);
+        self.killed = killed;
+        st
     }
 
     /// Stopped on request and ended by itself. QEMU ends on SIGTERM with the signal, which is

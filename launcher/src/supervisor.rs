@@ -68,40 +68,50 @@ impl Managed {
         self.exit
     }
 
-    /// Sends SIGTERM.
-    pub fn terminate(&mut self) {
-        if self.poll().is_none()
-            && let Some(pid) = Pid::from_raw(self.child.id() as i32)
-        {
-            let _ = kill_process(pid, Signal::TERM);
-        }
-    }
-
     /// SIGTERM, then waits up to STOP_TIMEOUT, then SIGKILL. `idle` runs while waiting (the
     /// launcher keeps draining status messages).
-    pub fn stop(&mut self, mut idle: impl FnMut()) -> ExitStatus {
-        self.terminate();
-        let start = Instant::now();
-        loop {
-            if let Some(st) = self.poll() {
-                return st;
-            }
-            if start.elapsed() > STOP_TIMEOUT {
-                self.killed = true;
-                let _ = self.child.kill();
-                let st = self.child.wait().expect("wait for a killed child");
-                self.exit = Some(st);
-                self.exited_at = Some(Instant::now());
-                return st;
-            }
-            idle();
-            std::thread::sleep(Duration::from_millis(5));
+    pub fn stop(&mut self, idle: impl FnMut()) -> ExitStatus {
+        if let Some(st) = self.poll() {
+            return st;
         }
+        let (st, killed) = stop_child(&mut self.child, STOP_TIMEOUT, idle);
+        self.exit = Some(st);
+        self.exited_at = Some(Instant::now());
+        self.killed = killed;
+        st
     }
 
     /// True if the process ended on its own with status 0 after being asked to stop.
     pub fn clean(&self) -> bool {
         !self.killed && self.exit.is_some_and(|s| s.success())
+    }
+}
+
+/// SIGTERM to `child` by PID, then waits up to `timeout` (running `idle` every 5 ms), then
+/// SIGKILL. Returns its exit status and whether it had to be killed. Every child of a session
+/// (the pipeline's processes and the board) stops this way.
+pub fn stop_child(
+    child: &mut Child,
+    timeout: Duration,
+    mut idle: impl FnMut(),
+) -> (ExitStatus, bool) {
+    if let Ok(Some(st)) = child.try_wait() {
+        return (st, false);
+    }
+    if let Some(pid) = Pid::from_raw(child.id() as i32) {
+        let _ = kill_process(pid, Signal::TERM);
+    }
+    let start = Instant::now();
+    loop {
+        if let Ok(Some(st)) = child.try_wait() {
+            return (st, false);
+        }
+        if start.elapsed() > timeout {
+            let _ = child.kill();
+            return (child.wait().expect("wait for a killed child"), true);
+        }
+        idle();
+        std::thread::sleep(Duration::from_millis(5));
     }
 }
 
