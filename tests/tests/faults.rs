@@ -559,8 +559,17 @@ fn a_second_controller_refuses_to_join_a_running_session() {
 /// Rule 7 (issue 11 §1): a controller silent for 31-39 ms, longer than the 30 ms watchdog, that
 /// then answers again must not get its stimulation back at once: the expired watchdog is a
 /// latched trip, left only by the streak of valid commands and the ramp from 0.
+///
+/// The watchdog measures silence that acquisition listened to. When the machine does not run
+/// acquisition itself during part of the stall (a shared VM does that for tens of ms), the
+/// controller's answer reaches it late and the silence it heard can be shorter than 30 ms: no
+/// trip is then the right verdict. So a stall is judged only when the samples show acquisition
+/// ticking on its grid from before the stop to past the watchdog's expiry, and the test stalls
+/// until 12 stalls were judged.
 #[test]
 fn a_controller_stalled_past_the_watchdog_gets_stimulation_back_only_by_rearming() {
+    const JUDGED: usize = 12;
+    const ATTEMPTS: usize = 40;
     let _machine = exclusive();
     let ns = Namespace::new("stall_ctl");
     let config = write_config(&ns, "faults.toml", CONFIG);
@@ -570,8 +579,12 @@ fn a_controller_stalled_past_the_watchdog_gets_stimulation_back_only_by_rearming
         .find(|p| p.process == Process::Controller)
         .unwrap();
     let mut rng_state = 0x5eed_u64;
-    let mut stops = Vec::new();
-    for rep in 0..12 {
+    let mut judged = 0;
+    let mut not_judged = Vec::new();
+    for rep in 0..ATTEMPTS {
+        if judged == JUDGED {
+            break;
+        }
         obs.until_stimulating(100.0);
         // 31-39 ms, from a small seeded generator (the stall's length within the tick varies).
         rng_state = rng_state
@@ -581,15 +594,18 @@ fn a_controller_stalled_past_the_watchdog_gets_stimulation_back_only_by_rearming
         let t_stop = controller.signal(rustix::process::Signal::STOP);
         std::thread::sleep(Duration::from_millis(stall_ms));
         let t_cont = controller.signal(rustix::process::Signal::CONT);
-        stops.push((rep, stall_ms, t_stop, t_cont));
         obs.until(Duration::from_secs(2), "samples after the stall", |o| {
             o.seen.iter().filter(|s| s.t_sample_ns > t_cont).count() >= 8
         });
-    }
-    for (rep, stall_ms, t_stop, t_cont) in stops {
         // From the watchdog's expiry (at most 30 ms after the stop, plus the loop's slack) to
         // 50 ms after the controller answers again (half the 10-command streak).
-        let window = t_stop + WATCHDOG_NS + SLACK_NS..=t_cont + 50_000_000;
+        let expiry = t_stop + WATCHDOG_NS + SLACK_NS;
+        if let Err(gap) = ticked_on_grid(&obs.seen, t_stop, expiry) {
+            not_judged.push((rep, gap));
+            continue;
+        }
+        judged += 1;
+        let window = expiry..=t_cont + 50_000_000;
         let after: Vec<&Sample> = obs
             .seen
             .iter()
@@ -600,13 +616,22 @@ fn a_controller_stalled_past_the_watchdog_gets_stimulation_back_only_by_rearming
             after
                 .iter()
                 .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
-            "rep {rep}: a {stall_ms} ms stall: stimulation came back without re-arming: {:?}",
+            "rep {rep}: a {stall_ms} ms stall, acquisition ticking through it: stimulation \
+             came back without re-arming: {:?}",
             after
                 .iter()
                 .map(|s| (s.seq, s.pw_us, s.trip_reason))
                 .collect::<Vec<_>>()
         );
     }
+    if !not_judged.is_empty() {
+        eprintln!("stalls not judged (rep, widest step between ticks in ms): {not_judged:?}");
+    }
+    assert_eq!(
+        judged, JUDGED,
+        "in {ATTEMPTS} stalls the machine ran acquisition through only {judged}; the others \
+         (rep, the gap between its ticks in ms): {not_judged:?}"
+    );
     // Every stall was a trip, counted (in the next 1 Hz status).
     let last_cont = obs.seen.last().map_or(0, |s| s.t_sample_ns);
     obs.until(
@@ -625,7 +650,31 @@ fn a_controller_stalled_past_the_watchdog_gets_stimulation_back_only_by_rearming
         .map(|st| st.interlock_trips)
         .max()
         .unwrap_or(0);
-    assert!(trips >= 12, "{trips} trips counted for 12 stalls");
+    assert!(
+        trips >= JUDGED as u64,
+        "{trips} trips counted for {JUDGED} judged stalls"
+    );
+}
+
+/// Whether acquisition woke on its 10 ms grid from the tick before `from` to past `to`: every
+/// step between consecutive samples' wake stamps at most 12 ms. `Err` carries the largest
+/// step (ms) when not.
+fn ticked_on_grid(seen: &[Sample], from: u64, to: u64) -> Result<(), f64> {
+    let first = seen.iter().rposition(|s| s.t_sample_ns <= from);
+    let last = seen.iter().position(|s| s.t_sample_ns >= to);
+    let (Some(first), Some(last)) = (first, last) else {
+        return Err(f64::INFINITY);
+    };
+    let widest = seen[first..=last]
+        .windows(2)
+        .map(|w| w[1].t_sample_ns.saturating_sub(w[0].t_sample_ns))
+        .max()
+        .unwrap_or(u64::MAX);
+    if widest <= 12_000_000 {
+        Ok(())
+    } else {
+        Err(widest as f64 / 1e6)
+    }
 }
 
 /// Rule 7 (issue 11 §4): slew counts monotonic time. Acquisition stopped for 20-25 ms (within
