@@ -6,13 +6,13 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use fes_acquisition::device::Device;
-use fes_acquisition::serial::SerialDevice;
-use fes_acquisition::virtual_subject::VirtualSubject;
-use fes_shared::cli::CommonArgs;
+use fes_acquisition_core::device::Device;
+use fes_acquisition_core::virtual_subject::VirtualSubject;
+use fes_runtime::cli::CommonArgs;
+use fes_runtime::startup;
+use fes_serial::SerialDevice;
 use fes_shared::config::Config;
 use fes_shared::messages::Process;
-use fes_shared::startup;
 
 mod replay;
 mod tick_loop;
@@ -48,5 +48,5 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_shared::cli::exit_code("fes-acquisition", run(Args::parse()))
+    fes_runtime::cli::exit_code("fes-acquisition", run(Args::parse()))
 }

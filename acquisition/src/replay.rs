@@ -11,17 +11,17 @@ use std::time::Duration;
 use anyhow::Context;
 use tracing::{info, warn};
 
-use fes_recorder::reading::SessionLog;
-use fes_shared::clock::{monotonic_ns, sleep_until};
+use fes_recording::reading::SessionLog;
+use fes_runtime::clock::{monotonic_ns, sleep_until};
+use fes_runtime::ipc::Ipc;
+use fes_runtime::latency::{Hop, Latency};
 use fes_shared::config::{Config, ReplayPace};
-use fes_shared::ipc::Ipc;
-use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Command, Process, Sample, sample_flags};
 
 use crate::tick_loop::wait_for;
-use fes_shared::rt::RtReport;
-use fes_shared::shutdown::Shutdown;
-use fes_shared::status::{Counters, StatusReporter};
+use fes_runtime::rt::RtReport;
+use fes_runtime::shutdown::Shutdown;
+use fes_runtime::status::{Counters, StatusReporter};
 
 /// In lock step, how long one sample may wait for its command before the replay gives up.
 const LOCKSTEP_TIMEOUT: Duration = Duration::from_secs(2);
@@ -57,8 +57,9 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         None => warn!("the recording holds no config; cannot check it matches"),
     }
 
-    let ipc = Ipc::open("acquisition", &cfg.session.namespace)?
-        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
+    let ipc = Ipc::open("acquisition", &cfg.session.namespace)?.with_wake(
+        fes_runtime::ipc::Wake::from_config(&cfg.rt, cfg.device.wall_tick_ns()),
+    );
     let samples = ipc.sole_publisher::<Sample>()?;
     let commands = ipc.subscriber::<Command>()?;
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;

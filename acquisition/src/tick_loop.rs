@@ -8,17 +8,17 @@ use std::time::Duration;
 use anyhow::Context;
 use tracing::{info, warn};
 
-use fes_acquisition::device::{Device, Drive};
-use fes_acquisition::interlock::PublisherId;
-use fes_acquisition::tick::{Received, TickCore};
-use fes_shared::clock::{monotonic_ns, sleep_until};
+use fes_acquisition_core::device::{Device, Drive};
+use fes_acquisition_core::interlock::PublisherId;
+use fes_acquisition_core::tick::{Received, TickCore};
+use fes_runtime::clock::{monotonic_ns, sleep_until};
+use fes_runtime::ipc::{Ipc, Pub, Sub};
+use fes_runtime::latency::{Hop, Latency};
+use fes_runtime::rt::RtReport;
+use fes_runtime::shutdown::Shutdown;
+use fes_runtime::status::{Counters, StatusReporter};
 use fes_shared::config::Config;
-use fes_shared::ipc::{Ipc, Pub, Sub};
-use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Command, Link, Process, Sample, link_flags};
-use fes_shared::rt::RtReport;
-use fes_shared::shutdown::Shutdown;
-use fes_shared::status::{Counters, StatusReporter};
 
 /// Time between the process being ready and tick 0, so the first tick is not late (ns).
 const START_DELAY_NS: u64 = 20_000_000;
@@ -44,8 +44,9 @@ pub fn run(
     rt: &RtReport,
     shutdown: &Shutdown,
 ) -> anyhow::Result<()> {
-    let ipc = Ipc::open("acquisition", &cfg.session.namespace)?
-        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
+    let ipc = Ipc::open("acquisition", &cfg.session.namespace)?.with_wake(
+        fes_runtime::ipc::Wake::from_config(&cfg.rt, cfg.device.wall_tick_ns()),
+    );
     // Refused when another acquisition publishes samples in this namespace.
     let samples = ipc.sole_publisher::<Sample>()?;
     let commands = ipc.subscriber::<Command>()?;

@@ -14,13 +14,12 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use serde::Serialize;
 
-use fes_acquisition::device::Device;
-use fes_acquisition::tick::{Received, TickCore};
-use fes_acquisition::virtual_subject::VirtualSubject;
-use fes_controller::control::{Controller, Plan};
-use fes_estimator::calibration::{Calibrator, FIT_DELAY_TICKS, disturbed};
-use fes_estimator::estimate::{Model, uncalibrated};
-use fes_estimator::fit::fit_logistic;
+use fes_acquisition_core::device::Device;
+use fes_acquisition_core::tick::{Received, TickCore};
+use fes_acquisition_core::virtual_subject::VirtualSubject;
+use fes_controller_core::control::{Controller, Plan};
+use fes_estimator_core::fit::fit_logistic;
+use fes_estimator_core::session::EstimatorSession;
 use fes_shared::config::{Config, TICK_NS, TICK_S};
 use fes_shared::messages::{Calibration, Estimate, Mode, Sample, sample_flags};
 
@@ -32,52 +31,18 @@ const CAPACITY_EVERY_TICKS: u64 = 1000;
 /// Longest calibration the evaluation waits for (s of session time).
 const CALIBRATION_LIMIT_S: f64 = 600.0;
 
-/// The estimator process's per-sample logic, with the fit made at once instead of on a thread
-/// (it still takes effect `FIT_DELAY_TICKS` after its cycle, as live).
-struct Estimator {
-    cfg: Config,
-    calibrator: Calibrator,
-    model: Option<Model>,
-    due: Option<(u64, Calibration)>,
-}
-
-impl Estimator {
-    fn new(cfg: &Config) -> Self {
-        Self {
-            cfg: cfg.clone(),
-            calibrator: Calibrator::for_protocol(&cfg.protocol),
-            model: None,
-            due: None,
-        }
+/// The estimator process's own per-sample core, with each requested fit made at once (it still
+/// takes effect `FIT_DELAY_TICKS` after its cycle, as live).
+fn estimate(
+    session: &mut EstimatorSession,
+    s: &Sample,
+) -> anyhow::Result<(Estimate, Option<Calibration>)> {
+    let mut step = session.step(s)?;
+    if let Some(cycle) = step.fit_request.take() {
+        let fit = fit_logistic(&cycle.points);
+        session.fit_done(cycle, fit);
     }
-
-    fn step(&mut self, s: &Sample) -> (Estimate, Option<Calibration>) {
-        let mut published = None;
-        if let Some((due, c)) = self.due
-            && s.seq >= due
-        {
-            self.model = Some(Model::new(&self.cfg.estimator, c.x, self.cfg.session.seed));
-            self.due = None;
-            published = Some(c);
-        }
-        let e = match &mut self.model {
-            Some(m) => m.estimate(s),
-            None => uncalibrated(s),
-        };
-        if self.model.is_none()
-            && self.due.is_none()
-            && let Some(cycle) = self
-                .calibrator
-                .step(s.seq, s.pw_us, s.z_nm, disturbed(s.flags))
-            && cycle.points.len() >= self.cfg.estimator.calibration_min_points as usize
-            && let Ok(fit) = fit_logistic(&cycle.points)
-        {
-            let seq = s.seq + FIT_DELAY_TICKS;
-            let t_ns = seq * TICK_NS;
-            self.due = Some((seq, cycle.calibration(&fit, seq, t_ns)));
-        }
-        (e, published)
-    }
+    Ok((step.estimate, step.calibrated.map(|c| c.calibration)))
 }
 
 /// What one run measured.
@@ -165,7 +130,7 @@ fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyho
     cfg.validate().context("assist evaluation config")?;
     let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
     let fresh = subject.muscle().test_force_n(TEST_PW_US, TEST_S);
-    let mut estimator = Estimator::new(&cfg);
+    let mut estimator = EstimatorSession::new(&cfg);
     let mut controller = Controller::new(Plan::from_config(&cfg)?);
     // Acquisition's own tick core: the same Sample and the same interlock as the live loop.
     let mut core = TickCore::new(&cfg, true);
@@ -207,7 +172,7 @@ fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyho
         if let Some(drive) = stop {
             subject.apply(drive).context("virtual subject")?;
         }
-        let (estimate, calibration) = estimator.step(&sample);
+        let (estimate, calibration) = estimate(&mut estimator, &sample)?;
         if let Some(c) = calibration {
             controller.calibrated(&c);
         }

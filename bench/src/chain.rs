@@ -7,13 +7,13 @@
 use std::path::Path;
 use std::time::Duration;
 
-use fes_shared::clock::{monotonic_ns, process_cpu_ns, sleep_until};
+use fes_runtime::clock::{monotonic_ns, process_cpu_ns, sleep_until};
+use fes_runtime::ipc::Ipc;
+use fes_runtime::latency::Latency;
+use fes_runtime::shutdown::Shutdown;
+use fes_runtime::status::{Counters, StatusReporter};
 use fes_shared::config::{Rt, WakeMode};
-use fes_shared::ipc::Ipc;
-use fes_shared::latency::Latency;
 use fes_shared::messages::{Command, Estimate, Process, Sample};
-use fes_shared::shutdown::Shutdown;
-use fes_shared::status::{Counters, StatusReporter};
 
 /// What a node measured.
 #[derive(Debug, Default)]
@@ -74,8 +74,9 @@ pub fn run_node(
         "b" => (Process::Estimator, &rt_cfg.estimator),
         _ => (Process::Controller, &rt_cfg.controller),
     };
-    let report = fes_shared::rt::setup(&rt_cfg, prt);
-    let ipc = Ipc::open(&format!("chain_{role}"), namespace)?.with_wake(rt_cfg.wake(wall_tick_ns));
+    let report = fes_runtime::rt::setup(&rt_cfg, prt);
+    let ipc = Ipc::open(&format!("chain_{role}"), namespace)?
+        .with_wake(fes_runtime::ipc::Wake::from_config(&rt_cfg, wall_tick_ns));
     let start = monotonic_ns();
     let mut r = NodeResult {
         latencies_ns: Vec::with_capacity(ticks as usize + 16),

@@ -22,10 +22,10 @@ use anyhow::{Context, bail};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use fes_acquisition::serial::SerialDevice;
 use fes_board_sim::pty::Pty;
 use fes_link::{Frame, Hello, MAX_FRAME_LEN, PROTOCOL_VERSION, encode};
-use fes_shared::clock::monotonic_ns;
+use fes_runtime::clock::monotonic_ns;
+use fes_serial::SerialDevice;
 
 /// One row of the table.
 #[derive(Debug, Serialize)]

@@ -17,13 +17,13 @@ use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
-use fes_recorder::figures;
-use fes_recorder::hops::HopHistograms;
+use fes_report::figures;
+use fes_report::hops::HopHistograms;
+use fes_runtime::ipc::Ipc;
+use fes_runtime::latency::percentile_distribution;
+use fes_runtime::shutdown::SUPERVISOR_ENV;
 use fes_shared::config::{TICK_NS, WakeMode};
-use fes_shared::ipc::Ipc;
-use fes_shared::latency::percentile_distribution;
 use fes_shared::messages::{Process, Status, status_flags};
-use fes_shared::shutdown::SUPERVISOR_ENV;
 use fes_tests::{Namespace, read_recording};
 
 mod assist;
@@ -334,7 +334,7 @@ struct PipelineRun {
     misses: u64,
     late_wakeups: u64,
     ticks: u64,
-    jitter: fes_shared::latency::Percentiles,
+    jitter: fes_runtime::latency::Percentiles,
     cpu_pct: Vec<(String, f64)>,
     sched_fifo: Vec<(String, bool)>,
 }
@@ -392,9 +392,9 @@ fn run_pipeline(
         misses: acq.deadline_misses,
         late_wakeups: acq.late_wakeups,
         ticks: acq.ticks,
-        jitter: fes_shared::latency::Percentiles::from_status(
+        jitter: fes_runtime::latency::Percentiles::from_status(
             acq,
-            fes_shared::latency::Hop::TickJitter,
+            fes_runtime::latency::Hop::TickJitter,
         ),
         cpu_pct: Process::ALL
             .iter()
@@ -699,5 +699,5 @@ fn main() -> ExitCode {
             out,
         } => chain::run_node(&role, &namespace, wall_tick_ns, ticks, rt, wake, &out),
     };
-    fes_shared::cli::exit_code("fes-bench", result)
+    fes_runtime::cli::exit_code("fes-bench", result)
 }

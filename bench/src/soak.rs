@@ -13,8 +13,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 
+use fes_runtime::shutdown::SUPERVISOR_ENV;
 use fes_shared::config::Config;
-use fes_shared::shutdown::SUPERVISOR_ENV;
 use fes_tests::Namespace;
 
 const PROCESSES: [&str; 4] = [

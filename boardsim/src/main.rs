@@ -16,9 +16,9 @@ use anyhow::Context;
 use clap::Parser;
 use fes_board::{Board, BoardConfig, Event, Identity, Output, Reason};
 use fes_link::{BoardKind, MAX_FRAME_LEN, encode};
-use fes_shared::clock::{monotonic_ns, sleep_until};
+use fes_runtime::clock::{monotonic_ns, sleep_until};
+use fes_runtime::shutdown::Shutdown;
 use fes_shared::config::Config;
-use fes_shared::shutdown::Shutdown;
 
 use crate::faults::{FaultConfig, Faults};
 use fes_board::emulated::SubjectHardware;

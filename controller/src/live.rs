@@ -5,22 +5,23 @@ use std::time::Duration;
 
 use tracing::{info, warn};
 
-use fes_controller::control::{Controller, Plan};
-use fes_shared::clock::monotonic_ns;
+use fes_controller_core::control::{Controller, Plan};
+use fes_runtime::clock::monotonic_ns;
+use fes_runtime::ipc::{Ipc, wait_any};
+use fes_runtime::latency::{Hop, Latency};
+use fes_runtime::rt::RtReport;
+use fes_runtime::shutdown::Shutdown;
+use fes_runtime::status::{Counters, StatusReporter};
 use fes_shared::config::Config;
-use fes_shared::ipc::{Ipc, wait_any};
-use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Calibration, Command, Estimate, Mode, Process, Sample, sample_flags};
-use fes_shared::rt::RtReport;
-use fes_shared::shutdown::Shutdown;
-use fes_shared::status::{Counters, StatusReporter};
 
 /// Longest sleep between checks of the shutdown flag and the status timer.
 const IDLE_WAIT: Duration = Duration::from_millis(100);
 
 pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
-    let ipc = Ipc::open("controller", &cfg.session.namespace)?
-        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
+    let ipc = Ipc::open("controller", &cfg.session.namespace)?.with_wake(
+        fes_runtime::ipc::Wake::from_config(&cfg.rt, cfg.device.wall_tick_ns()),
+    );
     let samples = ipc.subscriber::<Sample>()?;
     let estimates = ipc.subscriber::<Estimate>()?;
     // Published just before the first calibrated estimate, and kept in history for a restarted
@@ -141,7 +142,7 @@ pub fn run(cfg: &Config, plan: Plan, rt: &RtReport, shutdown: &Shutdown) -> anyh
 }
 
 fn publish(
-    commands: &fes_shared::ipc::Pub<Command>,
+    commands: &fes_runtime::ipc::Pub<Command>,
     controller: &mut Controller,
     sample: &Sample,
     estimate: Option<&Estimate>,

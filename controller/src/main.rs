@@ -4,10 +4,10 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-use fes_controller::control::Plan;
-use fes_shared::cli::CommonArgs;
+use fes_controller_core::control::Plan;
+use fes_runtime::cli::CommonArgs;
+use fes_runtime::startup;
 use fes_shared::messages::Process;
-use fes_shared::startup;
 
 mod live;
 
@@ -29,5 +29,5 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_shared::cli::exit_code("fes-controller", run(Args::parse()))
+    fes_runtime::cli::exit_code("fes-controller", run(Args::parse()))
 }

@@ -6,18 +6,17 @@ use std::time::Duration;
 
 use tracing::{info, warn};
 
-use fes_estimator::calibration::{Calibrator, CycleData, FIT_DELAY_TICKS, disturbed};
-use fes_estimator::estimate::{Model, uncalibrated};
-use fes_estimator::fit::{Fit, FitError, fit_logistic};
-use fes_estimator::input::usable;
-use fes_shared::clock::monotonic_ns;
+use fes_estimator_core::calibration::{CycleData, FIT_DELAY_TICKS};
+use fes_estimator_core::fit::{Fit, FitError, fit_logistic};
+use fes_estimator_core::session::{Calibrated, EstimatorSession, Step};
+use fes_runtime::clock::monotonic_ns;
+use fes_runtime::ipc::{Ipc, Pub};
+use fes_runtime::latency::{Hop, Latency};
+use fes_runtime::rt::RtReport;
+use fes_runtime::shutdown::Shutdown;
+use fes_runtime::status::{Counters, STATUS_PERIOD_NS, StatusReporter};
 use fes_shared::config::Config;
-use fes_shared::ipc::{Ipc, Pub};
-use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Calibration, Estimate, Process, Sample, sample_flags};
-use fes_shared::rt::RtReport;
-use fes_shared::shutdown::Shutdown;
-use fes_shared::status::{Counters, STATUS_PERIOD_NS, StatusReporter};
 
 /// Longest sleep between checks of the shutdown flag and the status timer.
 const IDLE_WAIT: Duration = Duration::from_millis(100);
@@ -52,48 +51,88 @@ impl Fitter {
 /// How long the estimator waits, at the due sample, for a fit that is not done yet.
 const FIT_WAIT: Duration = Duration::from_secs(2);
 
-/// Publishes the calibration of a finished fit, effective from `sample` on; the new model, or
-/// None (and a retry on the next cycle) if the fit failed.
-fn apply_fit(
-    cfg: &Config,
-    (cycle, fit): (CycleData, Result<Fit, FitError>),
+/// Publishes the calibration that took effect at `sample`, before its estimate, so that the
+/// controller has it when the first calibrated estimate arrives.
+fn publish_calibration(
+    c: &Calibrated,
     sample: &Sample,
     calibrations: &Pub<Calibration>,
-) -> anyhow::Result<Option<Model>> {
-    let fit = match fit {
-        Ok(fit) => fit,
-        Err(e) => {
-            warn!("calibration failed ({e}); retrying on the next cycle");
-            return Ok(None);
-        }
-    };
-    calibrations.publish(cycle.calibration(&fit, sample.seq, sample.t_sample_ns))?;
-    let [a, b, c, d] = fit.x;
+) -> anyhow::Result<()> {
+    calibrations.publish(c.calibration)?;
+    let fit = &c.fit;
+    let [a, b, cc, d] = fit.x;
     info!(
-        "calibrated on ticks {}..={} ({} points), effective from tick {}: a={a:.3} N.m b={b:.5} 1/us c={c:.3} N.m d={d:.1} us, RMSE {:.3} N.m, Spearman R {:.3}",
-        cycle.first_seq, cycle.last_seq, fit.n_points, sample.seq, fit.rmse_nm, fit.spearman_r
+        "calibrated on ticks {}..={} ({} points), effective from tick {}: a={a:.3} N.m b={b:.5} 1/us c={cc:.3} N.m d={d:.1} us, RMSE {:.3} N.m, Spearman R {:.3}",
+        c.first_seq, c.last_seq, fit.n_points, sample.seq, fit.rmse_nm, fit.spearman_r
     );
-    Ok(Some(Model::new(&cfg.estimator, fit.x, cfg.session.seed)))
+    Ok(())
+}
+
+/// Acts on the rest of what one sample's step asks and reports: send a cycle to the fitter,
+/// count a skipped input, log a failed calibration.
+fn report_step(
+    step: &mut Step,
+    sample: &Sample,
+    fitter: &Fitter,
+    counters: &mut Counters,
+) -> anyhow::Result<()> {
+    if let Some(e) = &step.fit_failed {
+        warn!("calibration failed ({e}); retrying on the next cycle");
+    }
+    if let Some(n) = step.too_few_points {
+        warn!("calibration cycle has {n} points (too few); waiting for the next cycle");
+    }
+    if step.skipped_input {
+        // Every estimator skips it (and the estimate says so); count it once here, in
+        // whichever phase it came.
+        counters.skipped_inputs += 1;
+        if counters.skipped_inputs == 1 {
+            warn!(
+                "sample {} has pulse width {} us, torque {} N.m: skipped (the count is in the status)",
+                sample.seq, sample.pw_us, sample.z_nm
+            );
+        }
+    }
+    if let Some(cycle) = step.fit_request.take() {
+        fitter
+            .jobs
+            .send(cycle)
+            .map_err(|_| anyhow::anyhow!("fitter thread is gone"))?;
+    }
+    Ok(())
+}
+
+/// Blocks until the pending fit's result comes back, for the sample at which it takes effect.
+fn wait_for_fit(
+    fitter: &Fitter,
+    sample: &Sample,
+    session: &mut EstimatorSession,
+) -> anyhow::Result<()> {
+    // Expected in a lock-step replay (samples come faster than real time); live it delays this
+    // tick's estimate.
+    if sample.flags & sample_flags::REPLAYED != 0 {
+        info!("waiting for the calibration fit (replay runs ahead of it)");
+    } else {
+        warn!("calibration fit not done {FIT_DELAY_TICKS} ticks after its cycle; waiting for it");
+    }
+    let (cycle, fit) = fitter
+        .results
+        .recv_timeout(FIT_WAIT)
+        .map_err(|_| anyhow::anyhow!("the calibration fit did not finish within {FIT_WAIT:?}"))?;
+    session.fit_done(cycle, fit);
+    Ok(())
 }
 
 pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
-    let ipc = Ipc::open("estimator", &cfg.session.namespace)?
-        .with_wake(cfg.rt.wake(cfg.device.wall_tick_ns()));
+    let ipc = Ipc::open("estimator", &cfg.session.namespace)?.with_wake(
+        fes_runtime::ipc::Wake::from_config(&cfg.rt, cfg.device.wall_tick_ns()),
+    );
     let samples = ipc.subscriber::<Sample>()?;
     let estimates = ipc.publisher::<Estimate>()?;
     let calibrations = ipc.publisher::<Calibration>()?;
     let mut status = StatusReporter::new(&ipc, Process::Estimator, rt)?;
 
-    let p = &cfg.protocol;
-    let mut calibrator = Calibrator::for_protocol(p);
-    let min_points = cfg.estimator.calibration_min_points as usize;
-    let mut model: Option<Model> = None;
-    // The fit of a finished calibration cycle takes effect at a fixed sample, FIT_DELAY_TICKS
-    // after the cycle ended, however long the fit thread took: a replay of the session then
-    // switches from uncalibrated to calibrated at the same sample and reproduces every estimate.
-    let mut fit_due: Option<u64> = None;
-    let mut fit_done: Option<(CycleData, Result<Fit, FitError>)> = None;
-
+    let mut session = EstimatorSession::new(cfg);
     let mut latency = Latency::new();
     let mut counters = Counters::default();
     let mut expected_seq: Option<u64> = None;
@@ -102,7 +141,7 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
     info!(
         "estimator kind {}; calibrating after {} stimulations",
         cfg.estimator.kind,
-        p.peaks_us.len()
+        cfg.protocol.peaks_us.len()
     );
 
     while !shutdown.requested() {
@@ -120,48 +159,14 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
             }
             expected_seq = Some(sample.seq + 1);
 
-            if let Some(due) = fit_due
-                && sample.seq >= due
-            {
-                let done = match fit_done.take() {
-                    Some(done) => done,
-                    None => {
-                        // Expected in a lock-step replay (samples come faster than real
-                        // time); live it delays this tick's estimate.
-                        if sample.flags & sample_flags::REPLAYED != 0 {
-                            info!("waiting for the calibration fit (replay runs ahead of it)");
-                        } else {
-                            warn!(
-                                "calibration fit not done {FIT_DELAY_TICKS} ticks after its cycle; waiting for it"
-                            );
-                        }
-                        fitter.results.recv_timeout(FIT_WAIT).map_err(|_| {
-                            anyhow::anyhow!(
-                                "the calibration fit did not finish within {FIT_WAIT:?}"
-                            )
-                        })?
-                    }
-                };
-                fit_due = None;
-                model = apply_fit(cfg, done, &sample, &calibrations)?;
+            if session.waits_for_fit(sample.seq) {
+                wait_for_fit(&fitter, &sample, &mut session)?;
             }
-
-            if !usable(sample.pw_us, sample.z_nm) {
-                // Every estimator skips it (and the estimate says so); count it once here, in
-                // whichever phase it came.
-                counters.skipped_inputs += 1;
-                if counters.skipped_inputs == 1 {
-                    warn!(
-                        "sample {} has pulse width {} us, torque {} N.m: skipped (the count is in the status)",
-                        sample.seq, sample.pw_us, sample.z_nm
-                    );
-                }
+            let mut step = session.step(&sample)?;
+            if let Some(c) = &step.calibrated {
+                publish_calibration(c, &sample, &calibrations)?;
             }
-            let estimate = match &mut model {
-                Some(m) => m.estimate(&sample),
-                None => uncalibrated(&sample),
-            };
-            let t_pub = estimates.publish(estimate)?;
+            let t_pub = estimates.publish(step.estimate)?;
             latency.record(
                 Hop::SampleToEstimate,
                 t_pub.saturating_sub(sample.t_sample_ns),
@@ -171,35 +176,13 @@ pub fn run(cfg: &Config, fitter: Fitter, rt: &RtReport, shutdown: &Shutdown) -> 
             counters.seq = sample.seq;
             counters.t_sample_ns = sample.t_sample_ns;
 
-            if model.is_none()
-                && fit_due.is_none()
-                && let Some(cycle) = calibrator.step(
-                    sample.seq,
-                    sample.pw_us,
-                    sample.z_nm,
-                    disturbed(sample.flags),
-                )
-            {
-                if cycle.points.len() < min_points {
-                    warn!(
-                        "calibration cycle has {} points (< {min_points}); waiting for the next cycle",
-                        cycle.points.len()
-                    );
-                } else {
-                    fitter
-                        .jobs
-                        .send(cycle)
-                        .map_err(|_| anyhow::anyhow!("fitter thread is gone"))?;
-                    fit_due = Some(sample.seq + FIT_DELAY_TICKS);
-                }
-            }
+            report_step(&mut step, &sample, &fitter, &mut counters)?;
         }
 
-        if fit_due.is_some()
-            && fit_done.is_none()
-            && let Ok(done) = fitter.results.try_recv()
+        if session.fit_pending()
+            && let Ok((cycle, fit)) = fitter.results.try_recv()
         {
-            fit_done = Some(done);
+            session.fit_done(cycle, fit);
         }
         let now = monotonic_ns();
         if now >= next_connection_update {

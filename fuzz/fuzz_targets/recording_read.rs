@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use fes_estimator::offline::trial::Trial;
+use fes_offline::trial::Trial;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -5,8 +5,8 @@
 
 use std::path::Path;
 
-use fes_estimator::offline::simulate::to_csv;
-use fes_estimator::offline::trial::Trial;
+use fes_offline::simulate::to_csv;
+use fes_offline::trial::Trial;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

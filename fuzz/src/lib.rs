@@ -7,9 +7,9 @@ use std::io::{self, Cursor, Write};
 use std::path::Path;
 use std::rc::Rc;
 
-use fes_recorder::reading::{ReadError, SessionLog};
-use fes_recorder::recording::{Durable, Recording};
-use fes_recorder::recover::recover_bytes;
+use fes_recording::reading::{ReadError, SessionLog};
+use fes_recording::recording::{Durable, Recording};
+use fes_recording::recover::recover_bytes;
 use fes_shared::messages::{Command, Estimate, Message, Sample, Status};
 
 /// A recording's sink in memory; clones share the bytes, so they can be read after `finish`.

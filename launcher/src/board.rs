@@ -14,7 +14,7 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
-use fes_shared::shutdown::SUPERVISOR_ENV;
+use fes_runtime::shutdown::SUPERVISOR_ENV;
 
 /// How long a board may take to offer its pty (QEMU loads the firmware first).
 const PTY_TIMEOUT: Duration = Duration::from_secs(10);

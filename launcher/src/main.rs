@@ -21,7 +21,7 @@ mod supervisor;
 #[command(version)]
 pub struct Args {
     #[command(flatten)]
-    pub common: fes_shared::cli::CommonArgs,
+    pub common: fes_runtime::cli::CommonArgs,
     /// Wall-clock seconds to run; without it the session runs until Ctrl-C or SIGTERM (a replay
     /// also ends when its file is done).
     #[arg(long)]

@@ -1,7 +1,7 @@
 //! A child that cannot ask for it itself (QEMU) still dies with the launcher.
 //!
 //! The processes of the pipeline and fes-board-sim set `PR_SET_PDEATHSIG` themselves when they
-//! see [`fes_shared::shutdown::SUPERVISOR_ENV`]; QEMU knows nothing of it, so the launcher sets it
+//! see [`fes_runtime::shutdown::SUPERVISOR_ENV`]; QEMU knows nothing of it, so the launcher sets it
 //! for QEMU between fork and exec. Without it, a launcher killed with SIGKILL would leave QEMU
 //! running, holding its pty and its event log.
 #![allow(unsafe_code)]

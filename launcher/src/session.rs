@@ -8,10 +8,10 @@ use anyhow::{Context, bail};
 use iceoryx2::prelude::*;
 use tracing::{error, info, warn};
 
-use fes_shared::ipc::{Ipc, Sub, iceoryx_config};
-use fes_shared::latency::{Hop, Percentiles};
+use fes_runtime::ipc::{Ipc, Sub, iceoryx_config};
+use fes_runtime::latency::{Hop, Percentiles};
+use fes_runtime::shutdown::Shutdown;
 use fes_shared::messages::{Calibration, Link, Process, Status, status_flags};
-use fes_shared::shutdown::Shutdown;
 
 use crate::Args;
 use crate::board::{Board, BoardSpec};
@@ -125,7 +125,7 @@ fn remove_namespace_leftovers(ns: &str) {
     if listed.is_err() || nodes > 0 {
         return;
     }
-    let prefix = fes_shared::ipc::file_prefix(ns);
+    let prefix = fes_runtime::ipc::file_prefix(ns);
     let Ok(entries) = std::fs::read_dir("/dev/shm") else {
         return;
     };
@@ -215,7 +215,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     {
         bail!("--duration must be a positive number of seconds, got {d}");
     }
-    let _log = fes_shared::logging::init(&args.common.log_level, "launcher")
+    let _log = fes_runtime::logging::init(&args.common.log_level, "launcher")
         .map_err(anyhow::Error::msg)?;
     let shutdown = Shutdown::install().context("install signal handlers")?;
     let ns = cfg.session.namespace.clone();

@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 
+use fes_runtime::latency::{Hop, Percentiles};
 use fes_shared::config::{Config, TICK_S};
-use fes_shared::latency::{Hop, Percentiles};
 use fes_shared::messages::{Calibration, Link, Process, Status, link_flags, status_flags};
 
 use crate::board::Board;

@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use rustix::process::{Pid, Signal, kill_process};
 
+use fes_runtime::shutdown::SUPERVISOR_ENV;
 use fes_shared::messages::Process;
-use fes_shared::shutdown::SUPERVISOR_ENV;
 
 /// How long a process may take to report ready.
 pub const READY_TIMEOUT: Duration = Duration::from_secs(15);

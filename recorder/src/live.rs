@@ -7,27 +7,27 @@ use std::path::Path;
 
 use tracing::{info, warn};
 
-use fes_recorder::calibration_json;
-use fes_recorder::hops::HopHistograms;
-use fes_recorder::recording::{Channel, Recording};
-use fes_shared::clock::{NS_PER_MS, monotonic_ns, sleep_until, wall_offset_ns};
+use fes_recording::calibration_json;
+use fes_recording::recording::{Channel, Recording};
+use fes_report::hops::HopHistograms;
+use fes_runtime::clock::{NS_PER_MS, monotonic_ns, sleep_until, wall_offset_ns};
+use fes_runtime::ipc::{Ipc, Sub};
+use fes_runtime::latency::{Hop, Latency};
+use fes_runtime::rt::RtReport;
+use fes_runtime::shutdown::Shutdown;
+use fes_runtime::status::{Counters, StatusReporter};
 use fes_shared::config::Config;
-use fes_shared::ipc::{Ipc, Sub};
-use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{
-    Calibration, Command, Estimate, Link, Message, Process, Sample, Status, link_flags,
+    Calibration, Command, Estimate, Link, Process, Sample, Status, link_flags,
 };
-use fes_shared::rt::RtReport;
-use fes_shared::shutdown::Shutdown;
-use fes_shared::status::{Counters, StatusReporter};
 
 /// One topic: its subscriber and its channel in the file.
-struct Topic<M: Message> {
+struct Topic<M: fes_runtime::ipc::Topic> {
     sub: Sub<M>,
     ch: Channel<M>,
 }
 
-impl<M: Message> Topic<M> {
+impl<M: fes_runtime::ipc::Topic> Topic<M> {
     fn open(ipc: &Ipc, rec: &mut Recording) -> anyhow::Result<Self> {
         Ok(Self {
             sub: ipc.polled_subscriber::<M>()?,

@@ -5,11 +5,11 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
-use fes_recorder::compare::{Topic, compare};
-use fes_recorder::fields::{fields, to_json};
-use fes_recorder::reading::SessionLog;
-use fes_recorder::recording::topic_of;
-use fes_shared::cli::CommonArgs;
+use fes_recording::compare::{Topic, compare};
+use fes_recording::fields::{fields, to_json};
+use fes_recording::reading::SessionLog;
+use fes_recording::recording::topic_of;
+use fes_runtime::cli::CommonArgs;
 use fes_shared::messages::{Message, Process};
 
 mod live;
@@ -77,7 +77,7 @@ enum Cmd {
 fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Cmd::Record { common, output } => {
-            let started = fes_shared::startup::start(&common, Process::Recorder)?;
+            let started = fes_runtime::startup::start(&common, Process::Recorder)?;
             let rt = started.realtime();
             live::run(&started.cfg, &output, &rt, &started.shutdown)
         }
@@ -85,7 +85,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             if input == output {
                 anyhow::bail!("the output must be a new file, not the input");
             }
-            let report = fes_recorder::recover::recover(&input, &output)?;
+            let report = fes_recording::recover::recover(&input, &output)?;
             println!("{}: {report}", output.display());
             if report.messages == 0 {
                 anyhow::bail!("nothing could be recovered from {}", input.display());
@@ -94,7 +94,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         }
         Cmd::Report { input, out } => {
             let log = SessionLog::read(&input)?;
-            for path in fes_recorder::report::write_report(&log, &input, &out)? {
+            for path in fes_report::report::write_report(&log, &input, &out)? {
                 println!("{}", path.display());
             }
             Ok(())
@@ -141,5 +141,5 @@ fn dump(log: &SessionLog) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_shared::cli::exit_code("fes-recorder", run(Args::parse()))
+    fes_runtime::cli::exit_code("fes-recorder", run(Args::parse()))
 }

@@ -165,7 +165,8 @@ impl Default for Rt {
 }
 
 /// See [`Rt::wake`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum WakeMode {
     /// Block until the event arrives.
@@ -181,19 +182,6 @@ impl std::fmt::Display for WakeMode {
             Self::Event => "event",
             Self::Hybrid => "hybrid",
         })
-    }
-}
-
-impl Rt {
-    /// The wake-up of every subscriber, for messages every `period_ns` of wall time.
-    pub fn wake(&self, period_ns: u64) -> crate::ipc::Wake {
-        match self.wake {
-            WakeMode::Event => crate::ipc::Wake::Event,
-            WakeMode::Hybrid => crate::ipc::Wake::Hybrid {
-                spin: std::time::Duration::from_nanos((self.spin_us * 1e3) as u64),
-                period_ns,
-            },
-        }
     }
 }
 
@@ -293,7 +281,8 @@ impl Default for Serial {
 }
 
 /// See [`Device::replay_pace`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum ReplayPace {
     #[default]

@@ -1,24 +1,15 @@
-//! Everything the four FES processes agree on: the payloads they exchange and the topics they use,
-//! the one TOML config, the monotonic clock, latency histograms, real-time setup, and the logistic
-//! FES-torque model of the paper (eq. 1) with its inverse (eq. 2).
+//! Everything the FES crates agree on: the payloads the processes exchange and the topics they use,
+//! the one TOML config, the logistic FES-torque model of the paper (eq. 1) with its inverse
+//! (eq. 2), and the arm's statics.
 //!
-//! Nothing here does I/O on the 100 Hz path except the clock; the algorithms live in the process
-//! crates as pure structs, and this crate only gives them a common language.
+//! Pure data and maths: no IPC, no clock, and no I/O but `Config::load` reading its file. The process side (iceoryx2 ports, clock, histograms, real-time
+//! setup) is `fes-runtime`, which turns on this crate's `ipc` feature so that iceoryx2 can move
+//! the payloads through shared memory.
 
 pub mod arm;
-pub mod cli;
-pub mod clock;
 pub mod config;
-pub mod ipc;
-pub mod ipc_root;
-pub mod latency;
-pub mod logging;
 pub mod messages;
 pub mod model;
-pub mod rt;
-pub mod shutdown;
-pub mod startup;
-pub mod status;
 
 pub use config::Config;
 pub use messages::{Calibration, Command, Estimate, Message, Sample, Status};

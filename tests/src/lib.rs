@@ -8,10 +8,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-pub use fes_recorder::reading::SessionLog;
-use fes_shared::clock::{monotonic_ns, sleep_until};
-use fes_shared::ipc::file_prefix;
-use fes_shared::ipc_root::default_root;
+pub use fes_recording::reading::SessionLog;
+use fes_runtime::clock::{monotonic_ns, sleep_until};
+use fes_runtime::ipc::file_prefix;
+use fes_runtime::ipc_root::default_root;
 use fes_shared::messages::Process;
 
 /// Serialises the tests that run a whole pipeline: one pipeline's real-time processes would
@@ -58,7 +58,7 @@ impl Namespace {
     }
 
     /// Every file iceoryx2 left for this namespace: shared memory in /dev/shm and the service,
-    /// node and socket files under the user's private IPC root (`fes_shared::ipc_root`).
+    /// node and socket files under the user's private IPC root (`fes_runtime::ipc_root`).
     pub fn leftover_files(&self) -> Vec<PathBuf> {
         let prefix = file_prefix(&self.name);
         let mut found = vec![];
@@ -181,7 +181,7 @@ impl Launch {
             .args(args)
             // The session stops if the test process dies (PR_SET_PDEATHSIG in the launcher).
             .env(
-                fes_shared::shutdown::SUPERVISOR_ENV,
+                fes_runtime::shutdown::SUPERVISOR_ENV,
                 std::process::id().to_string(),
             )
             .current_dir(env!("CARGO_MANIFEST_DIR"))
@@ -301,7 +301,7 @@ impl Proc {
             ])
             .args(["--log-level", "info"])
             .env(
-                fes_shared::shutdown::SUPERVISOR_ENV,
+                fes_runtime::shutdown::SUPERVISOR_ENV,
                 std::process::id().to_string(),
             )
             .stdout(Stdio::null())

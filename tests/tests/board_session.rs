@@ -13,7 +13,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use fes_shared::ipc::{Ipc, Sub};
+use fes_runtime::ipc::{Ipc, Sub};
 use fes_shared::messages::{Sample, link_flags, sample_flags};
 use fes_tests::{
     BoardEvent, Finished, Launch, Namespace, board_events, exclusive, read_recording, write_config,

@@ -2,12 +2,12 @@
 //! the virtual subject, eq. 6 measures it, the calibrator collects the first cycle and the fit
 //! must describe the subject's real recruitment curve.
 
-use fes_acquisition::device::{Device, Drive};
-use fes_acquisition::torque::MeasuredTorque;
-use fes_acquisition::virtual_subject::VirtualSubject;
-use fes_controller::protocol::Protocol;
-use fes_estimator::calibration::Calibrator;
-use fes_estimator::fit::fit_logistic;
+use fes_acquisition_core::device::{Device, Drive};
+use fes_acquisition_core::torque::MeasuredTorque;
+use fes_acquisition_core::virtual_subject::VirtualSubject;
+use fes_controller_core::protocol::Protocol;
+use fes_estimator_core::calibration::Calibrator;
+use fes_estimator_core::fit::fit_logistic;
 use fes_shared::config::Config;
 use fes_shared::model;
 

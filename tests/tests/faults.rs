@@ -7,7 +7,7 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use fes_shared::ipc::{Ipc, Sub};
+use fes_runtime::ipc::{Ipc, Sub};
 use fes_shared::messages::{
     Command, Mode, Process, Sample, Status, command_flags, sample_flags, status_flags,
 };
@@ -1041,7 +1041,7 @@ fn a_recording_shows_stimulation_off_after_the_controller_is_killed_under_the_la
         .expect("the launcher's controller");
     let pid = rustix::process::Pid::from_raw(pid as i32).unwrap();
     rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
-    let t_kill = fes_shared::clock::monotonic_ns();
+    let t_kill = fes_runtime::clock::monotonic_ns();
     let run = launch.wait(Duration::from_secs(60));
     drop(obs);
     let stalls = probe.finish();

@@ -9,19 +9,20 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use fes_acquisition::device::Device;
-use fes_acquisition::tick::{Received, TickCore};
-use fes_acquisition::virtual_subject::VirtualSubject;
-use fes_controller::control::{Controller, Plan};
-use fes_controller::protocol::Protocol;
-use fes_estimator::estimate::Model;
-use fes_shared::clock::monotonic_ns;
+use fes_acquisition_core::device::Device;
+use fes_acquisition_core::tick::{Received, TickCore};
+use fes_acquisition_core::virtual_subject::VirtualSubject;
+use fes_controller_core::control::{Controller, Plan};
+use fes_controller_core::protocol::Protocol;
+use fes_estimator_core::fit::fit_logistic;
+use fes_estimator_core::session::EstimatorSession;
+use fes_runtime::clock::monotonic_ns;
+use fes_runtime::ipc::{Ipc, Wake};
+use fes_runtime::latency::{Hop, Latency};
+use fes_runtime::rt::RtReport;
+use fes_runtime::status::{Counters, StatusReporter};
 use fes_shared::config::Config;
-use fes_shared::ipc::{Ipc, Wake};
-use fes_shared::latency::{Hop, Latency};
 use fes_shared::messages::{Command, Estimate, Process, Sample};
-use fes_shared::rt::RtReport;
-use fes_shared::status::{Counters, StatusReporter};
 use fes_tests::Namespace;
 
 struct Counting;
@@ -77,7 +78,10 @@ fn check(wake: Wake, tag: &str) {
     let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
     // Acquisition's own tick core, as the live loop runs it.
     let mut core = TickCore::new(&cfg, true);
-    let mut model = Model::new(&cfg.estimator, [3.0, 0.03, 0.0, 220.0], cfg.session.seed);
+    // The estimator's own per-sample core; the fit it asks for is made at once here (live it is
+    // made on the fitter thread), outside the windows that are counted.
+    let mut estimator = EstimatorSession::new(&cfg);
+    let mut fitted = None;
     let mut controller = Controller::new(Plan::Protocol(Protocol::new(&cfg.protocol)));
     let mut latency = Latency::new();
     let mut counters = Counters::default();
@@ -94,7 +98,16 @@ fn check(wake: Wake, tag: &str) {
             .wait(std::time::Duration::from_millis(100))
             .unwrap();
         let sample = samples_in.try_recv().unwrap().expect("sample delivered");
-        estimates_out.publish(model.estimate(&sample)).unwrap();
+        if estimator.waits_for_fit(sample.seq) {
+            let (cycle, fit) = fitted.take().expect("the requested fit");
+            estimator.fit_done(cycle, fit);
+        }
+        let mut step = estimator.step(&sample).unwrap();
+        if let Some(cycle) = step.fit_request.take() {
+            let fit = fit_logistic(&cycle.points);
+            fitted = Some((cycle, fit));
+        }
+        estimates_out.publish(step.estimate).unwrap();
         estimates_in
             .wait_answer(std::time::Duration::from_millis(100))
             .unwrap();
@@ -128,22 +141,41 @@ fn check(wake: Wake, tag: &str) {
             next_status = t_status + 1_000_000_000;
         }
         status.tick(t_status, &counters, &latency).unwrap();
-        3 + u64::from(published_status)
+        (3 + u64::from(published_status), estimator.calibrated())
     };
 
     for k in 0..100 {
         tick(k);
     }
     let before = allocations();
-    // 1200 ticks: the protocol's first stimulation rising and falling, twelve statuses.
+    // 1200 ticks: the protocol's first stimulation rising and falling, the calibration cycle
+    // being collected, twelve statuses.
     for k in 100..1300 {
-        publishes += tick(k);
+        publishes += tick(k).0;
     }
     let during = allocations() - before;
     assert!(publishes >= 3 * 1200 + 11, "{publishes} publishes");
     assert_eq!(
         during, publishes,
-        "{during} allocations in 1200 ticks with {publishes} publishes ({wake:?})"
+        "{during} allocations in 1200 calibrating ticks with {publishes} publishes ({wake:?})"
+    );
+
+    // The rest of the first cycle, its fit, the switch to the particle filter.
+    let mut k = 1300;
+    while !tick(k).1 {
+        k += 1;
+        assert!(k < 20_000, "not calibrated after {k} ticks");
+    }
+    // 1200 ticks of the particle filter (and at least one stimulation: rests are 10 s).
+    publishes = 0;
+    let before = allocations();
+    for k in k + 1..k + 1201 {
+        publishes += tick(k).0;
+    }
+    let during = allocations() - before;
+    assert_eq!(
+        during, publishes,
+        "{during} allocations in 1200 calibrated ticks with {publishes} publishes ({wake:?})"
     );
 }
 

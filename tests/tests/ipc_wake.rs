@@ -3,7 +3,7 @@
 
 use std::time::{Duration, Instant};
 
-use fes_shared::ipc::{Ipc, Wake};
+use fes_runtime::ipc::{Ipc, Wake};
 use fes_shared::messages::Sample;
 use fes_tests::Namespace;
 

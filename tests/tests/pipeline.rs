@@ -7,9 +7,9 @@ use std::collections::HashSet;
 use std::path::Path;
 use std::time::Duration;
 
-use fes_estimator::estimate::KIND_PAPER;
-use fes_estimator::offline::evaluate::calibrate;
-use fes_estimator::offline::trial::Trial;
+use fes_estimator_core::estimate::KIND_PAPER;
+use fes_offline::evaluate::calibrate;
+use fes_offline::trial::Trial;
 use fes_shared::config::{Config, TICK_NS};
 use fes_shared::messages::{Process, sample_flags};
 use fes_tests::{Launch, Namespace, StallProbe, has_summary, read_recording, write_config};

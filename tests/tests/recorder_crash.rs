@@ -4,8 +4,8 @@
 use std::process::Command;
 use std::time::Duration;
 
-use fes_shared::clock::{monotonic_ns, sleep_until};
-use fes_shared::ipc::Ipc;
+use fes_runtime::clock::{monotonic_ns, sleep_until};
+use fes_runtime::ipc::Ipc;
 use fes_shared::messages::{Process, Sample, Status, status_flags};
 use fes_tests::{Namespace, bin_dir, has_summary, read_recording, write_config};
 

@@ -5,7 +5,7 @@
 use std::process::Command;
 use std::time::Duration;
 
-use fes_recorder::reading::SessionLog;
+use fes_recording::reading::SessionLog;
 use fes_shared::messages::estimate_flags;
 use fes_tests::{Launch, Namespace, bin_dir, exclusive, write_config};
 

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fes_shared::ipc::{Ipc, Sub};
+use fes_runtime::ipc::{Ipc, Sub};
 use fes_shared::messages::{Process, Sample};
 use fes_tests::{Namespace, Proc, bin_dir, exclusive, write_config};
 

@@ -3,6 +3,7 @@
 //! Published once after the handshake, every second, and once more at shutdown (flag FINAL).
 
 use bytemuck::{Pod, Zeroable};
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::impl_message;
@@ -24,9 +25,9 @@ pub mod link_flags {
 /// board's clock and is measured by `fes-bench link` (docs/latency.md).
 ///
 /// History: V1, first layout.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::LinkV1"))]
 #[repr(C)]
-#[type_name("fes::LinkV1")]
 pub struct Link {
     /// Tick of the latest Reading.
     pub seq: u64,

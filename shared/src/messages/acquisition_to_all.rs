@@ -1,6 +1,7 @@
 //! `Sample`: acquisition to estimator, controller and recorder, once per tick.
 
 use bytemuck::{Pod, Zeroable};
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::impl_message;
@@ -39,9 +40,9 @@ pub mod sample_flags {
 /// One tick of the elbow: what was sensed and what was applied.
 ///
 /// History: V1, first layout.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::SampleV1"))]
 #[repr(C)]
-#[type_name("fes::SampleV1")]
 pub struct Sample {
     pub seq: u64,
     pub t_sample_ns: u64,
@@ -69,7 +70,7 @@ pub struct Sample {
     pub command_latency_ns: u64,
     /// [`sample_flags`] bits.
     pub flags: u32,
-    /// Interlock reason code of the current trip (`fes_acquisition::interlock::Reason`), 0 if none.
+    /// Interlock reason code of the current trip (`fes_acquisition_core::interlock::Reason`), 0 if none.
     pub trip_reason: u32,
 }
 

@@ -1,6 +1,7 @@
 //! `Command`: controller to acquisition (and recorder), one per sample.
 
 use bytemuck::{Pod, Zeroable};
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::impl_message;
@@ -48,9 +49,9 @@ impl Mode {
 /// What the controller asks acquisition to apply for tick `seq`.
 ///
 /// History: V1, first layout.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::CommandV1"))]
 #[repr(C)]
-#[type_name("fes::CommandV1")]
 pub struct Command {
     pub seq: u64,
     pub t_sample_ns: u64,

@@ -1,6 +1,7 @@
 //! `Estimate` (every tick) and `Calibration` (on change): estimator to controller and recorder.
 
 use bytemuck::{Pod, Zeroable};
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::impl_message;
@@ -23,9 +24,9 @@ pub mod estimate_flags {
 /// Parameter vectors are `[a, b, c, d]` of eq. 1: a (N.m), b (1/us), c (N.m), d (us).
 ///
 /// History: V1, first layout.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::EstimateV1"))]
 #[repr(C)]
-#[type_name("fes::EstimateV1")]
 pub struct Estimate {
     pub seq: u64,
     pub t_sample_ns: u64,
@@ -71,9 +72,9 @@ const _: () = assert!(core::mem::size_of::<Estimate>() == 120);
 /// `seq` is the tick at which the fit was made; `t_sample_ns` that tick's stamp.
 ///
 /// History: V1, first layout.
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::CalibrationV1"))]
 #[repr(C)]
-#[type_name("fes::CalibrationV1")]
 pub struct Calibration {
     pub seq: u64,
     pub t_sample_ns: u64,

@@ -1,10 +1,10 @@
 //! `Status`: every process to the recorder and the launcher, at 1 Hz and once more at shutdown.
 
 use bytemuck::{Pod, Zeroable};
+#[cfg(feature = "ipc")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use super::impl_message;
-use crate::latency::HOPS;
 
 /// Bits of [`Status::flags`].
 pub mod status_flags {
@@ -52,14 +52,14 @@ impl Process {
 
 /// Heartbeat, counters and latency percentiles of one process.
 ///
-/// The `lat_*` arrays are indexed by [`crate::latency::Hop`]; a process fills the hops it
+/// The `lat_*` arrays are indexed by [`Hop`]; a process fills the hops it
 /// measures and leaves the others at count 0.
 ///
 /// History: V1, first layout. V2, `skipped_inputs` after `cpu_ns` (estimators skip non-finite
 /// inputs and count them).
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::StatusV2"))]
 #[repr(C)]
-#[type_name("fes::StatusV2")]
 pub struct Status {
     /// Last tick this process handled.
     pub seq: u64,
@@ -122,3 +122,42 @@ uint32 flags
 );
 
 const _: () = assert!(core::mem::size_of::<Status>() == 296);
+
+/// Number of [`Hop`]s; the length of the `lat_*` arrays in [`Status`].
+pub const HOPS: usize = 5;
+
+/// The measured hops. The discriminant indexes the `lat_*` arrays of [`Status`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(usize)]
+pub enum Hop {
+    /// Estimate k published minus Sample k sensed (estimator).
+    SampleToEstimate = 0,
+    /// Command k published minus Estimate k published (controller).
+    EstimateToCommand = 1,
+    /// Command k received at acquisition minus Sample k sensed: the 10 ms budget (acquisition).
+    EndToEnd = 2,
+    /// Time the process spent on one message, from wake-up to publish (every process).
+    Compute = 3,
+    /// Acquisition's actual wake-up minus the scheduled tick time.
+    TickJitter = 4,
+}
+
+impl Hop {
+    pub const ALL: [Hop; HOPS] = [
+        Self::SampleToEstimate,
+        Self::EstimateToCommand,
+        Self::EndToEnd,
+        Self::Compute,
+        Self::TickJitter,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::SampleToEstimate => "sample->estimate",
+            Self::EstimateToCommand => "estimate->command",
+            Self::EndToEnd => "end-to-end",
+            Self::Compute => "compute",
+            Self::TickJitter => "tick jitter",
+        }
+    }
+}

@@ -26,13 +26,12 @@ pub use acquisition_link::{Link, link_flags};
 pub use acquisition_to_all::{Sample, sample_flags};
 pub use controller_to_acquisition::{Command, Mode, command_flags};
 pub use estimator_to_controller::{Calibration, Estimate, estimate_flags};
-pub use every_process_to_launcher::{Process, Status, status_flags};
+pub use every_process_to_launcher::{HOPS, Hop, Process, Status, status_flags};
 
 use bytemuck::Pod;
-use iceoryx2::prelude::ZeroCopySend;
 
 /// What every payload shares: its header, its iceoryx2 type name and its ROS 2 schema.
-pub trait Message: Pod + ZeroCopySend + std::fmt::Debug + Default + Send + 'static {
+pub trait Message: Pod + std::fmt::Debug + Default + Send + 'static {
     /// Last path element of the topic, for example `sample` in `fes/sample`.
     const TOPIC: &'static str;
     /// ROS 2 type name used as the MCAP schema name, for example `fes_msgs/msg/Sample`.

@@ -1,0 +1,134 @@
+//! `fes-offline`: the offline tools. `simulate` writes a trial of the virtual subject through the
+//! paper's protocol; `evaluate` runs an estimator on a trial the paper's way (Monte Carlo,
+//! Table 1). Both run the processes' own pure cores.
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+use fes_offline::evaluate::{Kind, Options, evaluate};
+use fes_offline::simulate::{simulate, to_csv};
+use fes_offline::trial::Trial;
+use fes_shared::config::Config;
+
+/// Offline tools: trials of the virtual subject, and the Monte Carlo evaluation of an estimator.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Debug, Subcommand)]
+enum Cmd {
+    /// Evaluate an estimator on a recorded trial the paper's way (Monte Carlo, Table 1).
+    Evaluate {
+        /// Trial: CSV with header `t_s,pw_us,z_nm[,truth_nm]` at 100 Hz, or an MCAP recording.
+        #[arg(long)]
+        input: PathBuf,
+        /// Monte Carlo runs of the filter.
+        #[arg(long, default_value_t = 100)]
+        runs: usize,
+        /// Seed of the first run (run r uses a seed derived from it and r).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Estimator kind: paper (particle filter), kalman (Kalman filter over a, c) or static.
+        #[arg(long, default_value = "paper")]
+        kind: Kind,
+        /// Config whose [estimator] section sets the filter (defaults: the paper's values).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Stimulations in the calibration cycle [default: from the recording's config, else the
+        /// stimulations before the first rest of 15 s or more]
+        #[arg(long)]
+        stimulations: Option<usize>,
+        /// Worker threads [default: every core]
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Print one JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write a trial of the virtual subject through the paper's protocol as CSV.
+    Simulate {
+        /// Fatigue preset: mild (published rates), moderate (x5) or strong (x15).
+        #[arg(long)]
+        preset: String,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output CSV (`t_s,pw_us,z_nm,truth_nm`).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        Cmd::Evaluate {
+            input,
+            runs,
+            seed,
+            kind,
+            config,
+            stimulations,
+            threads,
+            json,
+        } => {
+            let cfg = match &config {
+                Some(path) => Config::load(path)?,
+                None => Config::default(),
+            };
+            let trial = Trial::load(&input)?;
+            let stimulations = stimulations
+                .or(trial.stimulations_per_cycle)
+                .or_else(|| trial.infer_stimulations_per_cycle(15.0))
+                .context("cannot tell how many stimulations the calibration cycle has; pass --stimulations")?;
+            let opts = Options {
+                runs,
+                seed,
+                kind,
+                stimulations_per_cycle: stimulations,
+                calibration_min_points: cfg.estimator.calibration_min_points as usize,
+                pf: cfg.estimator.pf.clone(),
+                kalman: cfg.estimator.kalman.clone(),
+                threads: threads
+                    .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
+            };
+            let show = std::io::stderr().is_terminal();
+            let progress = move |done: usize, total: usize| {
+                if show && (done == total || done % (total / 100).max(1) == 0) {
+                    eprint!("\r{done}/{total} runs");
+                    if done == total {
+                        eprintln!();
+                    }
+                    let _ = std::io::stderr().flush();
+                }
+            };
+            let report = evaluate(&trial, &opts, &progress)?;
+            if json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                print!("{}", report.table());
+            }
+            Ok(())
+        }
+        Cmd::Simulate { preset, seed, out } => {
+            let trial = simulate(&preset, seed)?;
+            std::fs::write(&out, to_csv(&trial))
+                .with_context(|| format!("write {}", out.display()))?;
+            eprintln!(
+                "wrote {} ({} samples, preset {preset}, seed {seed})",
+                out.display(),
+                trial.rows.len()
+            );
+            Ok(())
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    fes_runtime::cli::exit_code("fes-offline", run(Args::parse()))
+}
