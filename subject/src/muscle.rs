@@ -13,6 +13,7 @@
 //!   `alpha * F` under force; every alpha is multiplied by the subject's fatigue factor.
 
 use crate::SUBSTEP_S;
+use crate::params::{MAX_ACTIVATION_DELAY_S, Params};
 
 /// Published parameters of the force model (seconds, newtons).
 mod ding {
@@ -43,17 +44,58 @@ mod ding {
 
 /// Fraction of the maximal force recruited at pulse width `pw_us` (Ding 2007).
 pub fn recruitment(pw_us: f64) -> f64 {
-    if pw_us <= ding::PD0_US {
-        0.0
-    } else {
-        1.0 - libm::exp(-(pw_us - ding::PD0_US) / ding::PDT_US)
+    Recruitment::DING.at(pw_us)
+}
+
+/// A recruitment curve `w = 1 - exp(-((pw - threshold) / scale)^exponent)` above its threshold:
+/// exponent 1 is Ding 2007's; a larger one gives an S-shaped curve, another shape than the
+/// logistic of eq. 1 and than Ding's, for testing estimators on a muscle unlike the default.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Recruitment {
+    pub threshold_us: f64,
+    pub scale_us: f64,
+    pub exponent: f64,
+}
+
+impl Recruitment {
+    /// Ding 2007's curve.
+    pub const DING: Self = Self {
+        threshold_us: ding::PD0_US,
+        scale_us: ding::PDT_US,
+        exponent: 1.0,
+    };
+
+    /// Fraction of the maximal force recruited at pulse width `pw_us`.
+    pub fn at(&self, pw_us: f64) -> f64 {
+        if pw_us <= self.threshold_us {
+            return 0.0;
+        }
+        let x = (pw_us - self.threshold_us) / self.scale_us;
+        // Exponent 1 without pow, so that Ding's curve keeps its bits.
+        let x = if self.exponent == 1.0 {
+            x
+        } else {
+            libm::pow(x, self.exponent)
+        };
+        1.0 - libm::exp(-x)
     }
 }
+
+/// Pulse widths waiting out the electromechanical delay: a ring of the last pulses commanded.
+const DELAY_SLOTS: usize = 16;
 
 /// The biceps' force and fatigue state.
 #[derive(Debug, Clone)]
 pub struct Muscle {
     fatigue_factor: f64,
+    /// Recovery time constant of the fatigue states (s): Ding's over the recovery factor.
+    tau_fat_s: f64,
+    curve: Recruitment,
+    /// Pulse periods between a pulse's command and its effect.
+    delay_pulses: usize,
+    /// The last `DELAY_SLOTS` pulse widths commanded, `head` the newest.
+    commanded: [f64; DELAY_SLOTS],
+    head: usize,
     /// Sum of pulse responses `sum R_i exp(-(t - t_i)/tau_c)` driving CN.
     drive: f64,
     cn: f64,
@@ -68,10 +110,23 @@ pub struct Muscle {
 }
 
 impl Muscle {
-    /// A rested muscle whose fatigue rates are the published ones times `fatigue_factor`.
-    pub fn new(fatigue_factor: f64) -> Self {
+    /// A rested muscle with the subject's fatigue and recovery rates, recruitment curve and
+    /// electromechanical delay.
+    pub fn new(p: &Params) -> Self {
+        let delay = libm::round(
+            p.activation_delay_s.clamp(0.0, MAX_ACTIVATION_DELAY_S) / ding::PULSE_PERIOD_S,
+        ) as usize;
         Self {
-            fatigue_factor,
+            fatigue_factor: p.fatigue_factor,
+            tau_fat_s: ding::TAU_FAT / p.recovery_factor,
+            curve: Recruitment {
+                threshold_us: p.recruitment_threshold_us,
+                scale_us: p.recruitment_scale_us,
+                exponent: p.recruitment_exponent,
+            },
+            delay_pulses: delay.min(DELAY_SLOTS - 1),
+            commanded: [0.0; DELAY_SLOTS],
+            head: 0,
             drive: 0.0,
             cn: 0.0,
             force_n: 0.0,
@@ -112,6 +167,8 @@ impl Muscle {
             t_s: 0.0,
             next_pulse_s: 0.0,
             last_pulse_s: f64::NEG_INFINITY,
+            commanded: [0.0; DELAY_SLOTS],
+            head: 0,
             ..self.clone()
         };
         let mut peak: f64 = 0.0;
@@ -126,22 +183,25 @@ impl Muscle {
     pub(crate) fn substep(&mut self, dt: f64, pw_us: f64) {
         if self.t_s + 1e-12 >= self.next_pulse_s {
             self.next_pulse_s += ding::PULSE_PERIOD_S;
+            self.head = (self.head + 1) % DELAY_SLOTS;
+            self.commanded[self.head] = pw_us;
+            let pw_us = self.commanded[(self.head + DELAY_SLOTS - self.delay_pulses) % DELAY_SLOTS];
             if pw_us > 0.0 {
                 let r0 = self.km + ding::R0_OFFSET;
                 let ri =
                     1.0 + (r0 - 1.0) * libm::exp(-(self.t_s - self.last_pulse_s) / ding::TAU_C);
                 self.drive += ri;
                 self.last_pulse_s = self.t_s;
-                self.recruited = recruitment(pw_us);
+                self.recruited = self.curve.at(pw_us);
             }
         }
         let s = self.cn / (self.km + self.cn);
         let d_cn = (self.drive - self.cn) / ding::TAU_C;
         let d_f = self.a * self.recruited * s - self.force_n / (self.tau1 + ding::TAU2 * s);
         let k = self.fatigue_factor * self.force_n;
-        let d_a = -(self.a - ding::A_REST) / ding::TAU_FAT + ding::ALPHA_A * k;
-        let d_km = -(self.km - ding::KM_REST) / ding::TAU_FAT + ding::ALPHA_KM * k;
-        let d_tau1 = -(self.tau1 - ding::TAU1_REST) / ding::TAU_FAT + ding::ALPHA_TAU1 * k;
+        let d_a = -(self.a - ding::A_REST) / self.tau_fat_s + ding::ALPHA_A * k;
+        let d_km = -(self.km - ding::KM_REST) / self.tau_fat_s + ding::ALPHA_KM * k;
+        let d_tau1 = -(self.tau1 - ding::TAU1_REST) / self.tau_fat_s + ding::ALPHA_TAU1 * k;
 
         self.drive *= libm::exp(-dt / ding::TAU_C);
         self.cn += dt * d_cn;

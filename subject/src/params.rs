@@ -32,12 +32,36 @@ pub struct Params {
     pub sensor_fault_at_s: f64,
     /// How long the injected sensor fault lasts (s).
     pub sensor_fault_s: f64,
+    /// Multiplies the rate at which the fatigue states recover at rest (Ding 2003's 1/127 s):
+    /// 1 = published, 3 = recovers three times faster, 0.3 = three times slower.
+    pub recovery_factor: f64,
+    /// Electromechanical delay: each pulse acts on the muscle this long after it is commanded
+    /// (s, whole pulse periods of 20 ms, at most [`MAX_ACTIVATION_DELAY_S`]; 0 = Ding's model).
+    pub activation_delay_s: f64,
+    /// Recruitment curve `w = 1 - exp(-((pw - threshold) / scale)^exponent)` above the threshold
+    /// (us): Ding 2007's threshold is 131.2 us.
+    pub recruitment_threshold_us: f64,
+    /// Scale of the recruitment curve (us): Ding 2007's is 194.9 us.
+    pub recruitment_scale_us: f64,
+    /// Shape of the recruitment curve: 1 = Ding 2007's (steepest at the threshold), 2 and more =
+    /// an S-shaped curve that starts slowly above the threshold.
+    pub recruitment_exponent: f64,
+    /// The subject's own movement: a voluntary torque `amplitude sin(2 pi t / period)` on the
+    /// elbow, not FES, that moves the arm and that eq. 6 measures with the FES torque (N.m; 0 =
+    /// an arm that does not move on its own).
+    pub voluntary_torque_nm: f64,
+    /// Period of that voluntary torque (s).
+    pub voluntary_period_s: f64,
 }
+
+/// Longest electromechanical delay the model holds (s): 15 pulse periods.
+pub const MAX_ACTIVATION_DELAY_S: f64 = 0.3;
 
 impl Default for Params {
     /// The lab's virtual subject: about 3 N.m at 300 us (moment arm 0.012 m on Ding's ~250 N),
     /// moderate fatigue (5x the published rates), a forearm of 2.2 N.m gravity torque on a
-    /// 20 N.m/rad SEA, 12-bit encoders.
+    /// 20 N.m/rad SEA, 12-bit encoders; Ding's recruitment curve, recovery and no delay, an arm
+    /// that moves only under FES.
     fn default() -> Self {
         Self {
             fatigue_factor: 5.0,
@@ -52,6 +76,13 @@ impl Default for Params {
             angle_noise_rad: 0.0005,
             sensor_fault_at_s: 0.0,
             sensor_fault_s: 0.0,
+            recovery_factor: 1.0,
+            activation_delay_s: 0.0,
+            recruitment_threshold_us: 131.2,
+            recruitment_scale_us: 194.9,
+            recruitment_exponent: 1.0,
+            voluntary_torque_nm: 0.0,
+            voluntary_period_s: 4.0,
         }
     }
 }

@@ -28,6 +28,8 @@ pub struct VirtualSubject {
     quantum_rad: f64,
     started: bool,
     ticks: u64,
+    /// Ticks the model has advanced (the clock of the voluntary torque).
+    ticks_advanced: u64,
 }
 
 impl VirtualSubject {
@@ -35,13 +37,14 @@ impl VirtualSubject {
     pub fn new(p: &Params, seed: u64) -> Self {
         Self {
             p: *p,
-            muscle: Muscle::new(p.fatigue_factor),
+            muscle: Muscle::new(p),
             arm: Arm::at_rest(p),
             drive: Drive::default(),
             noise: Gaussian::new(p.angle_noise_rad, seed),
             quantum_rad: TAU / (1u64 << p.encoder_bits) as f64,
             started: false,
             ticks: 0,
+            ticks_advanced: 0,
         }
     }
 
@@ -53,7 +56,7 @@ impl VirtualSubject {
         &self.muscle
     }
 
-    /// True FES torque about the elbow (N.m).
+    /// True FES torque about the elbow (N.m): the muscle's alone, never the voluntary torque.
     pub fn fes_torque_nm(&self) -> f64 {
         self.muscle.force_n() * self.p.moment_arm_m
     }
@@ -76,12 +79,18 @@ impl VirtualSubject {
     /// Advances the subject by one tick with the current drive, without reading the sensors (so
     /// without a noise draw).
     pub fn advance_tick(&mut self) {
-        for _ in 0..SUBSTEPS {
+        for i in 0..SUBSTEPS {
             self.muscle.substep(SUBSTEP_S, self.drive.pw_us);
-            let tau_fes_nm = self.muscle.force_n() * self.p.moment_arm_m;
+            let mut tau_nm = self.muscle.force_n() * self.p.moment_arm_m;
+            if self.p.voluntary_torque_nm != 0.0 {
+                let t_s = self.ticks_advanced as f64 * TICK_S + i as f64 * SUBSTEP_S;
+                tau_nm +=
+                    self.p.voluntary_torque_nm * libm::sin(TAU * t_s / self.p.voluntary_period_s);
+            }
             self.arm
-                .substep(&self.p, SUBSTEP_S, tau_fes_nm, self.drive.motor);
+                .substep(&self.p, SUBSTEP_S, tau_nm, self.drive.motor);
         }
+        self.ticks_advanced += 1;
     }
 
     /// Reads the sensors at the current tick; from the second call on, first advances the model
