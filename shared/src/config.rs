@@ -353,6 +353,23 @@ pub struct Subject {
     pub sensor_fault_at_s: f64,
     /// How long the injected sensor fault lasts (s).
     pub sensor_fault_s: f64,
+    /// Multiplies the recovery rate of the fatigue states at rest (Ding 2003's 1/127 s): 1 =
+    /// published.
+    pub recovery_factor: f64,
+    /// Electromechanical delay of each pulse's effect (s, whole 20 ms pulse periods, at most
+    /// 0.3; 0 = Ding's model).
+    pub activation_delay_s: f64,
+    /// Threshold of the recruitment curve (us; Ding 2007: 131.2).
+    pub recruitment_threshold_us: f64,
+    /// Scale of the recruitment curve (us; Ding 2007: 194.9).
+    pub recruitment_scale_us: f64,
+    /// Shape of the recruitment curve `1 - exp(-((pw - threshold) / scale)^exponent)`: 1 =
+    /// Ding 2007's, 2 or more = S-shaped.
+    pub recruitment_exponent: f64,
+    /// Amplitude of the subject's own sinusoidal voluntary torque on the elbow (N.m; 0 = none).
+    pub voluntary_torque_nm: f64,
+    /// Period of that voluntary torque (s).
+    pub voluntary_period_s: f64,
 }
 
 impl Default for Subject {
@@ -385,6 +402,13 @@ impl Subject {
             angle_noise_rad: self.angle_noise_rad,
             sensor_fault_at_s: self.sensor_fault_at_s,
             sensor_fault_s: self.sensor_fault_s,
+            recovery_factor: self.recovery_factor,
+            activation_delay_s: self.activation_delay_s,
+            recruitment_threshold_us: self.recruitment_threshold_us,
+            recruitment_scale_us: self.recruitment_scale_us,
+            recruitment_exponent: self.recruitment_exponent,
+            voluntary_torque_nm: self.voluntary_torque_nm,
+            voluntary_period_s: self.voluntary_period_s,
         }
     }
 }
@@ -406,6 +430,13 @@ impl From<fes_subject::Params> for Subject {
             angle_noise_rad,
             sensor_fault_at_s,
             sensor_fault_s,
+            recovery_factor,
+            activation_delay_s,
+            recruitment_threshold_us,
+            recruitment_scale_us,
+            recruitment_exponent,
+            voluntary_torque_nm,
+            voluntary_period_s,
         } = p;
         Self {
             fatigue_factor,
@@ -420,6 +451,13 @@ impl From<fes_subject::Params> for Subject {
             angle_noise_rad,
             sensor_fault_at_s,
             sensor_fault_s,
+            recovery_factor,
+            activation_delay_s,
+            recruitment_threshold_us,
+            recruitment_scale_us,
+            recruitment_exponent,
+            voluntary_torque_nm,
+            voluntary_period_s,
         }
     }
 }
@@ -464,22 +502,105 @@ impl Default for Protocol {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Estimator {
-    /// Estimator kind: `paper` (the particle filter of eqs. 3-11) or `static` (the calibrated
-    /// eq. 1, unchanged: the baseline).
-    pub kind: String,
+    /// Estimator kind; an unknown one fails at parse with the kinds serde knows.
+    pub kind: EstimatorKind,
     /// Fewest stimulating samples the calibration fit accepts.
     pub calibration_min_points: u32,
     pub pf: ParticleFilter,
     pub kalman: Kalman,
+    pub adaptive: Adaptive,
 }
 
 impl Default for Estimator {
     fn default() -> Self {
         Self {
-            kind: "paper".into(),
+            kind: EstimatorKind::Paper,
             calibration_min_points: 50,
             pf: ParticleFilter::default(),
             kalman: Kalman::default(),
+            adaptive: Adaptive::default(),
+        }
+    }
+}
+
+/// Which estimator answers each sample after calibration (`estimator.kind`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EstimatorKind {
+    /// The particle filter of eqs. 3-11 as the paper gives it.
+    Paper,
+    /// b, d from calibration; a Kalman filter over a, c.
+    Kalman,
+    /// The calibrated eq. 1, unchanged: the baseline.
+    Static,
+    /// A bank of activation-lag models, each with a Kalman filter over a, c, and the static model,
+    /// weighted by how well each predicted the recent torque (the recommended kind).
+    Adaptive,
+}
+
+impl EstimatorKind {
+    /// Every kind, in the order the docs list them.
+    pub const ALL: [Self; 4] = [Self::Static, Self::Paper, Self::Kalman, Self::Adaptive];
+
+    /// The name in config files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::Kalman => "kalman",
+            Self::Static => "static",
+            Self::Adaptive => "adaptive",
+        }
+    }
+}
+
+impl std::str::FromStr for EstimatorKind {
+    type Err = String;
+    /// The command line's spelling, the same as the config file's.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| format!("unknown kind '{s}' (known: static, paper, kalman, adaptive)"))
+    }
+}
+
+impl std::fmt::Display for EstimatorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Most activation-lag models the `adaptive` kind holds (its step allocates nothing).
+pub const ADAPTIVE_MAX_LAGS: usize = 16;
+
+/// The `adaptive` kind: the muscle's torque trails its recruitment curve (the force builds up and
+/// decays with time constants of about 0.05-0.3 s), so the kind runs one model per candidate time
+/// constant of that lag, each with a Kalman filter over `[a, c]` as the `kalman` kind has, plus
+/// the static calibration, and weights them by their recent predictive likelihood.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Adaptive {
+    /// Candidate time constants of the activation lag (s; 0 = no lag), at most 16.
+    pub lags_s: Vec<f64>,
+    /// Random walk of `[a, c]` per tick (N.m); a's scales with the model's activation (0-1),
+    /// since fatigue moves a under force, with a tenth of it at rest for recovery.
+    pub process_sd: [f64; 2],
+    /// Initial uncertainty of `[a, c]` around the calibration (N.m).
+    pub initial_sd: [f64; 2],
+    /// Measurement noise plus model mismatch (N.m).
+    pub measurement_sd_nm: f64,
+    /// Memory of the models' weights: their log-likelihoods decay with this time constant (s).
+    pub memory_s: f64,
+}
+
+impl Default for Adaptive {
+    fn default() -> Self {
+        Self {
+            lags_s: vec![0.0, 0.03, 0.06, 0.1, 0.15, 0.2, 0.3, 0.45],
+            process_sd: [0.001, 0.0001],
+            initial_sd: [0.2, 0.05],
+            measurement_sd_nm: 0.1,
+            memory_s: 1.0,
         }
     }
 }
@@ -879,6 +1000,29 @@ impl Config {
             }
         }
         positive_at_most("subject.moment_arm_m", sub.moment_arm_m, 0.1)?;
+        positive_at_most("subject.recovery_factor", sub.recovery_factor, 100.0)?;
+        non_negative_at_most(
+            "subject.activation_delay_s",
+            sub.activation_delay_s,
+            fes_subject::params::MAX_ACTIVATION_DELAY_S,
+        )?;
+        positive_at_most(
+            "subject.recruitment_threshold_us",
+            sub.recruitment_threshold_us,
+            400.0,
+        )?;
+        positive_at_most(
+            "subject.recruitment_scale_us",
+            sub.recruitment_scale_us,
+            1000.0,
+        )?;
+        positive_at_most(
+            "subject.recruitment_exponent",
+            sub.recruitment_exponent,
+            10.0,
+        )?;
+        non_negative_at_most("subject.voluntary_torque_nm", sub.voluntary_torque_nm, 2.0)?;
+        positive_at_most("subject.voluntary_period_s", sub.voluntary_period_s, 600.0)?;
         positive_at_most("subject.inertia_kgm2", sub.inertia_kgm2, 10.0)?;
         positive_at_most(
             "subject.damping_nms_per_rad",
@@ -958,12 +1102,27 @@ impl Config {
         }
 
         let e = &self.estimator;
-        if !matches!(e.kind.as_str(), "paper" | "kalman" | "static") {
+        let ad = &e.adaptive;
+        if !(1..=ADAPTIVE_MAX_LAGS).contains(&ad.lags_s.len()) {
             return Err(invalid(
-                "estimator.kind",
-                format!("unknown kind '{}' (known: paper, kalman, static)", e.kind),
+                "estimator.adaptive.lags_s",
+                format!("must hold 1-{ADAPTIVE_MAX_LAGS} time constants"),
             ));
         }
+        for (i, lag) in ad.lags_s.iter().enumerate() {
+            non_negative_at_most(&format!("estimator.adaptive.lags_s[{i}]"), *lag, 10.0)?;
+        }
+        for (name, v) in [("process_sd", ad.process_sd), ("initial_sd", ad.initial_sd)] {
+            for (i, x) in v.iter().enumerate() {
+                non_negative_at_most(&format!("estimator.adaptive.{name}[{i}]"), *x, 10.0)?;
+            }
+        }
+        positive_at_most(
+            "estimator.adaptive.measurement_sd_nm",
+            ad.measurement_sd_nm,
+            100.0,
+        )?;
+        positive_at_most("estimator.adaptive.memory_s", ad.memory_s, 3600.0)?;
         for (name, v) in [
             ("process_sd", e.kalman.process_sd),
             ("initial_sd", e.kalman.initial_sd),
@@ -1291,12 +1450,34 @@ mod tests {
             angle_noise_rad: 0.0004,
             sensor_fault_at_s: 3.0,
             sensor_fault_s: 0.5,
+            recovery_factor: 0.7,
+            activation_delay_s: 0.04,
+            recruitment_threshold_us: 120.0,
+            recruitment_scale_us: 180.0,
+            recruitment_exponent: 1.8,
+            voluntary_torque_nm: 0.15,
+            voluntary_period_s: 3.5,
         };
         let sub = Subject::from(p);
         assert_eq!(sub.params(), p);
         assert_eq!(sub.fatigue_factor, 1.5);
         assert_eq!(sub.sensor_fault_s, 0.5);
         assert_eq!(Subject::default().params(), fes_subject::Params::default());
+    }
+
+    #[test]
+    fn an_unknown_estimator_kind_fails_at_parse_naming_the_known_ones() {
+        let err = Config::parse("[estimator]\nkind = \"particle\"").unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("unknown variant `particle`"), "{msg}");
+        assert!(msg.contains("adaptive"), "{msg}");
+        for kind in EstimatorKind::ALL {
+            let cfg = Config::parse(&format!("[estimator]\nkind = \"{kind}\"")).unwrap();
+            assert_eq!(cfg.estimator.kind, kind);
+            assert_eq!(kind.name().parse::<EstimatorKind>(), Ok(kind));
+        }
+        let err = Config::parse("[estimator.adaptive]\nlags_s = []").unwrap_err();
+        assert!(err.to_string().contains("estimator.adaptive.lags_s"), "{err}");
     }
 
     #[test]

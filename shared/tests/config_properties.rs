@@ -50,7 +50,7 @@ fn valid_config() -> impl Strategy<Value = Config> {
         proptest::collection::vec((0u8..=99, proptest::option::of(0usize..64)), 4),
     );
     let choices = (
-        prop::sample::select(vec!["paper", "kalman", "static"]),
+        prop::sample::select(fes_shared::config::EstimatorKind::ALL.to_vec()),
         prop::sample::select(vec!["protocol", "assist", "idle"]),
         prop::sample::select(vec!["zstd", "lz4", "none"]),
         (1u64..=1000, 1u64..=200, 0u32..100),
@@ -105,7 +105,7 @@ fn valid_config() -> impl Strategy<Value = Config> {
             (prt.priority, prt.cpu) = (priority, cpu);
         }
         let (kind, mode, compression, (flush, poll, _)) = choices;
-        c.estimator.kind = kind.into();
+        c.estimator.kind = kind;
         c.controller.mode = mode.into();
         c.recorder.compression = compression.into();
         (c.recorder.flush_interval_ms, c.recorder.poll_interval_ms) = (flush, poll);
