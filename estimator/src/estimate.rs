@@ -1,16 +1,17 @@
 //! The estimate published for every sample.
 //!
 //! Until calibration the fields are NaN and flagged; afterwards the configured kind answers: the
-//! paper's particle filter, the Kalman filter over a and c, or the static calibrated eq. 1 (the
-//! baseline).
+//! paper's particle filter, the Kalman filter over a and c, the adaptive bank of activation-lag
+//! models (see [`crate::adaptive`]), or the static calibrated eq. 1 (the baseline).
 //!
 //! A sample with a non-finite pulse width or torque changes no estimator (see [`crate::input`]);
 //! its estimate is NaN, flagged `INVALID | INPUT_SKIPPED`, so the controller gives no FES for it.
 
-use fes_shared::config::Estimator as EstimatorConfig;
+use fes_shared::config::{Estimator as EstimatorConfig, EstimatorKind};
 use fes_shared::messages::{Estimate, Sample, estimate_flags};
 use fes_shared::model::{self, Params};
 
+use crate::adaptive::AdaptiveModel;
 use crate::kalman::KalmanModel;
 use crate::particle_filter::{ParticleFilter, PfSettings};
 
@@ -20,6 +21,8 @@ pub const KIND_STATIC: u32 = 0;
 pub const KIND_PAPER: u32 = 1;
 /// `Estimate::kind` of the Kalman filter over a and c.
 pub const KIND_KALMAN: u32 = 2;
+/// `Estimate::kind` of the adaptive bank of activation-lag models.
+pub const KIND_ADAPTIVE: u32 = 3;
 
 /// Offsets the session seed for the estimator's generator, so that it never draws the same
 /// stream as the virtual subject, which uses the seed as it is.
@@ -31,15 +34,19 @@ pub enum Model {
     Static(StaticModel),
     Paper(Box<ParticleFilter>),
     Kalman(KalmanModel),
+    Adaptive(Box<AdaptiveModel>),
 }
 
 impl Model {
     /// The estimator `cfg.kind` starting from the calibration `x`.
     pub fn new(cfg: &EstimatorConfig, x: Params, session_seed: u64) -> Self {
-        match cfg.kind.as_str() {
-            "static" => Self::Static(StaticModel::new(x)),
-            "kalman" => Self::Kalman(KalmanModel::new(&cfg.kalman, x)),
-            _ => Self::Paper(Box::new(ParticleFilter::new(
+        match cfg.kind {
+            EstimatorKind::Static => Self::Static(StaticModel::new(x)),
+            EstimatorKind::Kalman => Self::Kalman(KalmanModel::new(&cfg.kalman, x)),
+            EstimatorKind::Adaptive => {
+                Self::Adaptive(Box::new(AdaptiveModel::new(&cfg.adaptive, x)))
+            }
+            EstimatorKind::Paper => Self::Paper(Box::new(ParticleFilter::new(
                 PfSettings::from_config(&cfg.pf),
                 x,
                 session_seed ^ SEED_STREAM,
@@ -53,6 +60,7 @@ impl Model {
             Self::Static(m) => m.skipped,
             Self::Paper(pf) => pf.skipped(),
             Self::Kalman(kf) => kf.skipped(),
+            Self::Adaptive(m) => m.skipped(),
         }
     }
 
@@ -72,6 +80,21 @@ impl Model {
                     ess: f64::NAN,
                 };
                 estimate(sample, torques, 0, KIND_KALMAN)
+            }
+            Self::Adaptive(m) => {
+                let Some(e) = m.step(sample.pw_us, sample.z_nm) else {
+                    return skipped(sample, KIND_ADAPTIVE);
+                };
+                // x_avg is what eq. 2 inverts and tau_model is eq. 1 with it; x_pf the
+                // steady-state curve after the sample.
+                let torques = Torques {
+                    tau_pf_nm: e.tau_post_nm,
+                    x_pf: e.x_steady,
+                    x_avg: e.x_model,
+                    tau_model_nm: e.tau_model_nm,
+                    ess: f64::NAN,
+                };
+                estimate(sample, torques, 0, KIND_ADAPTIVE)
             }
             Self::Paper(pf) => {
                 let Some(e) = pf.step(sample.pw_us, sample.z_nm) else {
@@ -207,9 +230,9 @@ mod tests {
             (f64::INFINITY, 1.0),
             (200.0, -f64::INFINITY),
         ];
-        for kind in ["paper", "kalman", "static"] {
+        for kind in EstimatorKind::ALL {
             let cfg = EstimatorConfig {
-                kind: kind.into(),
+                kind,
                 ..EstimatorConfig::default()
             };
             let (mut clean, mut dirty) = (Model::new(&cfg, x0, 3), Model::new(&cfg, x0, 3));

@@ -3,6 +3,7 @@
 //!
 //! Pure structs only; the `fes-estimator` binary wires them to iceoryx2.
 
+pub mod adaptive;
 #[cfg(target_arch = "x86_64")]
 mod avx2;
 pub mod calibration;

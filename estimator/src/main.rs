@@ -42,7 +42,8 @@ enum Cmd {
         /// Seed of the first run (run r uses a seed derived from it and r).
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Estimator kind: paper (particle filter), kalman (Kalman filter over a, c) or static.
+        /// Estimator kind: paper (particle filter), kalman (Kalman filter over a, c), adaptive
+        /// (activation-lag models with Kalman filters over a, c; the recommended one) or static.
         #[arg(long, default_value = "paper")]
         kind: Kind,
         /// Config whose [estimator] section sets the filter (defaults: the paper's values).
@@ -61,7 +62,10 @@ enum Cmd {
     },
     /// Write a trial of the virtual subject through the paper's protocol as CSV.
     Simulate {
-        /// Fatigue preset: mild (published rates), moderate (x5) or strong (x15).
+        /// Subject: mild (Ding's published fatigue rates), moderate (x5), strong (x15); or one
+        /// unlike the virtual subject: s-curve, delayed, fast-fatigue, slow-recovery, moving,
+        /// noisy, unlike (all of them). `fes_estimator::offline::simulate::PRESETS` lists what
+        /// each changes.
         #[arg(long)]
         preset: String,
         #[arg(long, default_value_t = 1)]
@@ -109,6 +113,7 @@ fn run(args: Args) -> anyhow::Result<()> {
                 calibration_min_points: cfg.estimator.calibration_min_points as usize,
                 pf: cfg.estimator.pf.clone(),
                 kalman: cfg.estimator.kalman.clone(),
+                adaptive: cfg.estimator.adaptive.clone(),
                 threads: threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
             };

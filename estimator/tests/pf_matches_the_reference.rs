@@ -103,6 +103,7 @@ fn run(preset: &str, pf: ParticleFilter) -> Report {
         calibration_min_points: 50,
         pf,
         kalman: Kalman::default(),
+        adaptive: Default::default(),
         threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     evaluate(&trial, &opts, &|_, _| {}).expect("the trial calibrates")

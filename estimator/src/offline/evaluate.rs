@@ -12,41 +12,21 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use fes_shared::config::{Kalman as KalmanConfig, ParticleFilter as PfConfig, TICK_S};
+use fes_shared::config::{
+    Adaptive as AdaptiveConfig, Kalman as KalmanConfig, ParticleFilter as PfConfig, TICK_S,
+};
 use fes_shared::model::{self, Params};
 
 use super::trial::Trial;
+use crate::adaptive::AdaptiveModel;
 use crate::calibration::Calibrator;
 use crate::estimate::SEED_STREAM;
 use crate::fit::{Fit, FitError, fit_logistic};
 use crate::kalman::KalmanModel;
 use crate::particle_filter::{ParticleFilter, PfSettings};
 
-/// Estimator kinds the evaluation compares.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Kind {
-    /// The particle filter of eqs. 3-11.
-    Paper,
-    /// b, d from calibration; a Kalman filter over a, c.
-    Kalman,
-    /// The calibrated eq. 1, unchanged.
-    Static,
-}
-
-impl std::str::FromStr for Kind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "paper" => Ok(Self::Paper),
-            "kalman" => Ok(Self::Kalman),
-            "static" => Ok(Self::Static),
-            other => Err(format!(
-                "unknown kind '{other}' (known: paper, kalman, static)"
-            )),
-        }
-    }
-}
+/// Estimator kinds the evaluation compares: the config's.
+pub use fes_shared::config::EstimatorKind as Kind;
 
 #[derive(Debug, Clone)]
 pub struct Options {
@@ -57,6 +37,7 @@ pub struct Options {
     pub calibration_min_points: usize,
     pub pf: PfConfig,
     pub kalman: KalmanConfig,
+    pub adaptive: AdaptiveConfig,
     pub threads: usize,
 }
 
@@ -145,6 +126,7 @@ fn one_run(
     let mut sse = RunSse::default();
     let mut pf = (kind == Kind::Paper).then(|| ParticleFilter::new(settings.clone(), x0, seed));
     let mut kf = (kind == Kind::Kalman).then(|| KalmanModel::new(&opts.kalman, x0));
+    let mut ad = (kind == Kind::Adaptive).then(|| AdaptiveModel::new(&opts.adaptive, x0));
     for r in &trial.rows {
         // A CSV's rows are finite (the reader refuses others); a recording whose sensor failed
         // can hold non-finite ones: every kind skips them, and they add no error (the RMSE still
@@ -152,12 +134,16 @@ fn one_run(
         if !crate::input::usable(r.pw_us, r.z_nm) {
             continue;
         }
-        let (tau_model, tau_pf) = match (&mut pf, &mut kf) {
-            (Some(pf), _) => match pf.step(r.pw_us, r.z_nm) {
+        let (tau_model, tau_pf) = match (&mut pf, &mut kf, &mut ad) {
+            (Some(pf), _, _) => match pf.step(r.pw_us, r.z_nm) {
                 Some(e) => (e.tau_model_nm, e.tau_pf_nm),
                 None => continue,
             },
-            (_, Some(kf)) => match kf.step(r.pw_us, r.z_nm) {
+            (_, Some(kf), _) => match kf.step(r.pw_us, r.z_nm) {
+                Some(e) => (e.tau_model_nm, e.tau_post_nm),
+                None => continue,
+            },
+            (_, _, Some(ad)) => match ad.step(r.pw_us, r.z_nm) {
                 Some(e) => (e.tau_model_nm, e.tau_post_nm),
                 None => continue,
             },
@@ -333,6 +319,7 @@ mod tests {
             calibration_min_points: 50,
             pf: PfConfig::default(),
             kalman: KalmanConfig::default(),
+            adaptive: AdaptiveConfig::default(),
             threads,
         }
     }

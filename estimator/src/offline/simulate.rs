@@ -14,8 +14,139 @@ use fes_shared::config::{Config, Protocol as ProtocolConfig, TICK_S};
 
 use super::trial::{Row, Trial};
 
-/// Fatigue presets: the factor on Ding 2003's fatigue rates.
-pub const PRESETS: [(&str, f64); 3] = [("mild", 1.0), ("moderate", 5.0), ("strong", 15.0)];
+/// A virtual subject to evaluate estimators on: the default subject with some parameters
+/// changed (data only: every preset runs the same model, `fes_subject`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Preset {
+    pub name: &'static str,
+    /// What is unlike the default subject.
+    pub what: &'static str,
+    pub fatigue_factor: f64,
+    pub recovery_factor: f64,
+    pub activation_delay_s: f64,
+    /// Recruitment curve `1 - exp(-((pw - threshold) / scale)^exponent)`: threshold, scale (us)
+    /// and exponent.
+    pub recruitment: (f64, f64, f64),
+    pub voluntary_torque_nm: f64,
+    pub voluntary_period_s: f64,
+    pub angle_noise_rad: f64,
+    pub encoder_bits: u32,
+}
+
+/// The default subject (Ding's recruitment curve and recovery, no delay, an arm that moves only
+/// under FES, 12-bit encoders with 0.5 mrad of noise) at moderate fatigue.
+const BASE: Preset = Preset {
+    name: "moderate",
+    what: "Ding 2003's fatigue rates x5",
+    fatigue_factor: 5.0,
+    recovery_factor: 1.0,
+    activation_delay_s: 0.0,
+    recruitment: (131.2, 194.9, 1.0),
+    voluntary_torque_nm: 0.0,
+    voluntary_period_s: 4.0,
+    angle_noise_rad: 0.0005,
+    encoder_bits: 12,
+};
+
+/// Every preset: the three fatigue presets of the paper's evaluation, then subjects unlike the
+/// virtual subject in one respect each, and one unlike it in all of them.
+pub const PRESETS: [Preset; 9] = [
+    Preset {
+        name: "mild",
+        what: "Ding 2003's published fatigue rates",
+        fatigue_factor: 1.0,
+        ..BASE
+    },
+    BASE,
+    Preset {
+        name: "strong",
+        what: "fatigue rates x15",
+        fatigue_factor: 15.0,
+        ..BASE
+    },
+    Preset {
+        name: "s-curve",
+        what: "an S-shaped recruitment curve (exponent 2, threshold 110 us, scale 160 us)",
+        recruitment: (110.0, 160.0, 2.0),
+        ..BASE
+    },
+    Preset {
+        name: "delayed",
+        what: "an electromechanical delay of 100 ms",
+        activation_delay_s: 0.1,
+        ..BASE
+    },
+    Preset {
+        name: "fast-fatigue",
+        what: "fatigue rates x30, recovery x3 faster",
+        fatigue_factor: 30.0,
+        recovery_factor: 3.0,
+        ..BASE
+    },
+    Preset {
+        name: "slow-recovery",
+        what: "fatigue rates x10, recovery x3 slower",
+        fatigue_factor: 10.0,
+        recovery_factor: 1.0 / 3.0,
+        ..BASE
+    },
+    Preset {
+        name: "moving",
+        what: "the arm moves on its own: a voluntary torque of 0.2 N.m, period 3 s, in z not in the truth",
+        voluntary_torque_nm: 0.2,
+        voluntary_period_s: 3.0,
+        ..BASE
+    },
+    Preset {
+        name: "noisy",
+        what: "4x the angle noise (2 mrad) and 10-bit encoders (0.12 N.m per SEA count)",
+        angle_noise_rad: 0.002,
+        encoder_bits: 10,
+        ..BASE
+    },
+];
+
+/// Unlike the default subject in every respect at once.
+pub const UNLIKE: Preset = Preset {
+    name: "unlike",
+    what: "all of s-curve, delayed (60 ms), fatigue x20 with recovery x2, moving (0.15 N.m) and noisy",
+    fatigue_factor: 20.0,
+    recovery_factor: 2.0,
+    activation_delay_s: 0.06,
+    recruitment: (110.0, 160.0, 2.0),
+    voluntary_torque_nm: 0.15,
+    voluntary_period_s: 3.0,
+    angle_noise_rad: 0.002,
+    encoder_bits: 10,
+};
+
+/// The preset called `name`.
+pub fn preset(name: &str) -> Result<Preset, UnknownPreset> {
+    PRESETS
+        .iter()
+        .chain([&UNLIKE])
+        .find(|p| p.name == name)
+        .copied()
+        .ok_or_else(|| UnknownPreset(name.into()))
+}
+
+impl Preset {
+    /// The session config's subject with this preset's parameters.
+    pub fn apply(&self, s: &mut fes_shared::config::Subject) {
+        s.fatigue_factor = self.fatigue_factor;
+        s.recovery_factor = self.recovery_factor;
+        s.activation_delay_s = self.activation_delay_s;
+        (
+            s.recruitment_threshold_us,
+            s.recruitment_scale_us,
+            s.recruitment_exponent,
+        ) = self.recruitment;
+        s.voluntary_torque_nm = self.voluntary_torque_nm;
+        s.voluntary_period_s = self.voluntary_period_s;
+        s.angle_noise_rad = self.angle_noise_rad;
+        s.encoder_bits = self.encoder_bits;
+    }
+}
 
 /// The paper's protocol: eight peaks from 160 to 300 us, three cycles.
 pub fn paper_protocol() -> ProtocolConfig {
@@ -27,19 +158,28 @@ pub fn paper_protocol() -> ProtocolConfig {
 }
 
 #[derive(Debug, thiserror::Error)]
-#[error("unknown preset '{0}' (known: mild, moderate, strong)")]
+#[error(
+    "unknown preset '{0}' (known: mild, moderate, strong, s-curve, delayed, fast-fatigue, slow-recovery, moving, noisy, unlike)"
+)]
 pub struct UnknownPreset(pub String);
 
 /// Runs the virtual subject at `preset` through the paper's protocol.
-pub fn simulate(preset: &str, seed: u64) -> Result<Trial, UnknownPreset> {
-    let factor = PRESETS
-        .iter()
-        .find(|(n, _)| *n == preset)
-        .map(|p| p.1)
-        .ok_or_else(|| UnknownPreset(preset.into()))?;
+pub fn simulate(name: &str, seed: u64) -> Result<Trial, UnknownPreset> {
+    Ok(simulate_subject(
+        &preset(name)?,
+        seed,
+        paper_protocol().cycles,
+    ))
+}
+
+/// Runs the virtual subject of `preset` through `cycles` cycles of the paper's protocol.
+pub fn simulate_subject(preset: &Preset, seed: u64, cycles: u32) -> Trial {
     let mut cfg = Config::default();
-    cfg.subject.fatigue_factor = factor;
-    cfg.protocol = paper_protocol();
+    preset.apply(&mut cfg.subject);
+    cfg.protocol = ProtocolConfig {
+        cycles,
+        ..paper_protocol()
+    };
     let protocol = Protocol::new(&cfg.protocol);
     let ticks = (cfg.protocol.lead_in_s / TICK_S) as u64
         + protocol.cycle_ticks() * cfg.protocol.cycles as u64;
@@ -61,10 +201,10 @@ pub fn simulate(preset: &str, seed: u64) -> Result<Trial, UnknownPreset> {
             .apply(Drive::stimulation(pw))
             .expect("the virtual subject never fails");
     }
-    Ok(Trial {
+    Trial {
         rows,
         stimulations_per_cycle: Some(cfg.protocol.peaks_us.len()),
-    })
+    }
 }
 
 /// The trial as CSV (`t_s,pw_us,z_nm,truth_nm`), every value exactly (shortest round-trip form);
