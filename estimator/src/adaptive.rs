@@ -78,6 +78,10 @@ pub struct AdaptiveModel {
     r: f64,
     /// Per-tick factor on the log-likelihoods.
     forget: f64,
+    /// The models' weights from the log-likelihoods, kept between steps.
+    w: [f64; MAX_MODELS],
+    /// The activation at the ends of the stimulator's range, `s(0)` and `s(500 us)`.
+    s_range: (f64, f64),
     /// Samples skipped for a non-finite input.
     skipped: u64,
 }
@@ -113,6 +117,12 @@ impl AdaptiveModel {
             q: [cfg.process_sd[0].powi(2), cfg.process_sd[1].powi(2)],
             r: cfg.measurement_sd_nm.powi(2),
             forget: (-TICK_S / cfg.memory_s).exp(),
+            w: {
+                let mut w = [0.0; MAX_MODELS];
+                w[..=lags].fill(1.0 / (lags + 1) as f64);
+                w
+            },
+            s_range: (logistic(b, d, PW_RANGE_US.0), logistic(b, d, PW_RANGE_US.1)),
             skipped: 0,
         }
     }
@@ -124,8 +134,13 @@ impl AdaptiveModel {
 
     /// Each model's weight now, the static calibration's last (`lags + 1` values summing to 1).
     pub fn weights(&self) -> ([f64; MAX_MODELS], usize) {
+        (self.w, self.lags + 1)
+    }
+
+    /// The weights from the log-likelihoods.
+    fn reweigh(&mut self) {
         let n = self.lags + 1;
-        let mut w = [0.0; MAX_MODELS];
+        let w = &mut self.w;
         let top = self.loglik[..n]
             .iter()
             .copied()
@@ -138,7 +153,6 @@ impl AdaptiveModel {
         for wi in &mut w[..n] {
             *wi /= sum;
         }
-        (w, n)
     }
 
     /// The weighted `[a, c]` and torque at pulse width `pw_us` with activation `s` for the
@@ -147,11 +161,11 @@ impl AdaptiveModel {
         let (a0, c0) = (self.x_cal[0], self.x_cal[2]);
         let ws = w[self.lags];
         let (mut a, mut c, mut tau) = (ws * a0, ws * c0, ws * (a0 * s + c0));
-        for i in 0..self.lags {
-            let [ai, ci] = self.theta[i];
-            a += w[i] * ai;
-            c += w[i] * ci;
-            tau += w[i] * (ai * self.g[i] + ci);
+        let models = self.theta.iter().zip(&self.g).take(self.lags);
+        for (wi, (&[ai, ci], gi)) in w.iter().zip(models) {
+            a += wi * ai;
+            c += wi * ci;
+            tau += wi * (ai * gi + ci);
         }
         (a, c, tau)
     }
@@ -190,8 +204,7 @@ impl AdaptiveModel {
         }
 
         // Prediction before the sample: what the controller would have used.
-        let (w, _) = self.weights();
-        let (a, c, tau) = self.mixture(&w, s);
+        let (a, c, tau) = self.mixture(&self.w, s);
         let x_model = self.lagged_params(a, c, tau, pw_us);
         let tau_model_nm = model::torque(&x_model, pw_us);
 
@@ -224,8 +237,8 @@ impl AdaptiveModel {
             self.p[i][1][0] = off;
         }
 
-        let (w, _) = self.weights();
-        let (a_post, c_post, tau_post_nm) = self.mixture(&w, s);
+        self.reweigh();
+        let (a_post, c_post, tau_post_nm) = self.mixture(&self.w, s);
         Some(AdaptiveEstimate {
             tau_model_nm,
             tau_post_nm,
