@@ -4,6 +4,7 @@
 //! Pure structs only, no IPC and no clock: the `fes-estimator` process wires them to iceoryx2,
 //! and `fes-offline` runs the same structs on recorded or simulated trials.
 
+pub mod adaptive;
 #[cfg(target_arch = "x86_64")]
 mod avx2;
 pub mod calibration;
