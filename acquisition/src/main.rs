@@ -11,7 +11,7 @@ use fes_acquisition_core::virtual_subject::VirtualSubject;
 use fes_runtime::cli::CommonArgs;
 use fes_runtime::startup;
 use fes_serial::SerialDevice;
-use fes_shared::config::Config;
+use fes_shared::config::Source;
 use fes_shared::messages::Process;
 
 mod replay;
@@ -26,25 +26,17 @@ struct Args {
     common: CommonArgs,
 }
 
-fn open_device(cfg: &Config) -> anyhow::Result<Box<dyn Device>> {
-    match cfg.device.source.as_str() {
-        "virtual" => Ok(Box::new(VirtualSubject::new(
-            &cfg.subject.params(),
-            cfg.session.seed,
-        ))),
-        "serial" => Ok(Box::new(SerialDevice::open(&cfg.device.serial)?)),
-        other => anyhow::bail!("unknown device source '{other}'"),
-    }
-}
-
 fn run(args: Args) -> anyhow::Result<()> {
     let started = startup::start(&args.common, Process::Acquisition)?;
     let rt = started.realtime();
-    if started.cfg.device.replay_file().is_some() {
-        return replay::run(&started.cfg, &rt, &started.shutdown);
-    }
-    let device = open_device(&started.cfg)?;
-    tick_loop::run(&started.cfg, device, &rt, &started.shutdown)
+    let cfg = &started.cfg;
+    let device: Box<dyn Device> = match &cfg.device.source {
+        // A replay republishes recorded samples: no device, nothing is stimulated.
+        Source::Replay(_) => return replay::run(cfg, &rt, &started.shutdown),
+        Source::Virtual => Box::new(VirtualSubject::new(&cfg.subject.params(), cfg.session.seed)),
+        Source::Serial => Box::new(SerialDevice::open(&cfg.device.serial)?),
+    };
+    tick_loop::run(cfg, device, &rt, &started.shutdown)
 }
 
 fn main() -> ExitCode {

@@ -20,7 +20,7 @@ use fes_acquisition_core::virtual_subject::VirtualSubject;
 use fes_controller_core::control::{Controller, Plan};
 use fes_estimator_core::fit::fit_logistic;
 use fes_estimator_core::session::EstimatorSession;
-use fes_shared::config::{Config, TICK_NS, TICK_S};
+use fes_shared::config::{Config, ControllerMode, TICK_NS, TICK_S};
 use fes_shared::messages::{Calibration, Estimate, Mode, Sample, sample_flags};
 
 /// Pulse width and length of the capacity test of the subject's true fatigue (DESIGN.md's check).
@@ -126,12 +126,12 @@ fn to_csv(rows: &[Row]) -> String {
 /// fixed share); appends every exercise tick to `rows`.
 fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyhow::Result<Outcome> {
     let mut cfg = cfg.clone();
-    cfg.controller.mode = "assist".into();
+    cfg.controller.mode = ControllerMode::Assist;
     cfg.validate().context("assist evaluation config")?;
     let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
     let fresh = subject.muscle().test_force_n(TEST_PW_US, TEST_S);
     let mut estimator = EstimatorSession::new(&cfg);
-    let mut controller = Controller::new(Plan::from_config(&cfg)?);
+    let mut controller = Controller::new(Plan::from_config(&cfg));
     // Acquisition's own tick core: the same Sample and the same interlock as the live loop.
     let mut core = TickCore::new(&cfg, true);
 

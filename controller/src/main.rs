@@ -23,7 +23,7 @@ struct Args {
 fn run(args: Args) -> anyhow::Result<()> {
     let started = startup::start(&args.common, Process::Controller)?;
     let cfg = &started.cfg;
-    let plan = Plan::from_config(cfg)?;
+    let plan = Plan::from_config(cfg);
     let rt = started.realtime();
     live::run(cfg, plan, &rt, &started.shutdown)
 }

@@ -37,7 +37,7 @@ impl Durable for MemSink {
 /// called (else the writer was killed after its last flush).
 pub fn small_recording(compression: &str, chunks: u64, finished: bool) -> Vec<u8> {
     let sink = MemSink::default();
-    let mut rec = Recording::with_sink(sink.clone(), Path::new("mem.mcap"), compression, 0)
+    let mut rec = Recording::with_sink(sink.clone(), Path::new("mem.mcap"), compression.parse().unwrap(), 0)
         .expect("an in-memory recording opens");
     let mut samples = rec.add_channel::<Sample>().unwrap();
     let mut commands = rec.add_channel::<Command>().unwrap();

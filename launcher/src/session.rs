@@ -249,7 +249,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         if board.is_some() {
             "serial".to_string()
         } else {
-            cfg.device.source.clone()
+            cfg.device.source.to_string()
         },
     ];
     if let Some(b) = &board {

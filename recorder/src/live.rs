@@ -175,13 +175,13 @@ fn session_metadata(cfg: &Config) -> BTreeMap<String, String> {
         ("namespace".into(), cfg.session.namespace.clone()),
         ("software_version".into(), env!("CARGO_PKG_VERSION").into()),
         ("git_revision".into(), env!("FES_GIT_REVISION").into()),
-        ("device_source".into(), cfg.device.source.clone()),
+        ("device_source".into(), cfg.device.source.to_string()),
         ("time_scale".into(), cfg.device.time_scale.to_string()),
     ])
 }
 
 pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
-    let mut rec = Recording::create(output, &cfg.recorder.compression, wall_offset_ns())?;
+    let mut rec = Recording::create(output, cfg.recorder.compression, wall_offset_ns())?;
     rec.metadata("session", session_metadata(cfg))?;
     rec.metadata(
         "config",

@@ -23,7 +23,7 @@ fn record(c: &mut Criterion) {
             b.iter(|| {
                 // A recording is never overwritten: each iteration writes a new file.
                 let _ = std::fs::remove_file(&path);
-                let mut rec = Recording::create(&path, compression, 0).unwrap();
+                let mut rec = Recording::create(&path, compression.parse().unwrap(), 0).unwrap();
                 let mut samples = rec.add_channel::<Sample>().unwrap();
                 let mut estimates = rec.add_channel::<Estimate>().unwrap();
                 let mut commands = rec.add_channel::<Command>().unwrap();

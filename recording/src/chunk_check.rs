@@ -421,7 +421,7 @@ pub(crate) mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join(format!("{compression}.mcap"));
         let _ = std::fs::remove_file(&path);
-        let mut rec = Recording::create(&path, compression, 0).unwrap();
+        let mut rec = Recording::create(&path, compression.parse().unwrap(), 0).unwrap();
         let mut ch = rec.add_channel::<Sample>().unwrap();
         for k in 0..30 {
             let s = Sample {

@@ -338,7 +338,7 @@ mod tests {
     fn ours_compressed(name: &str, compression: &str) -> Vec<u8> {
         let path = dir().join(name);
         let _ = std::fs::remove_file(&path);
-        let mut rec = Recording::create(&path, compression, 0).unwrap();
+        let mut rec = Recording::create(&path, compression.parse().unwrap(), 0).unwrap();
         let mut samples = rec.add_channel::<Sample>().unwrap();
         let mut estimates = rec.add_channel::<Estimate>().unwrap();
         for k in 0..50 {

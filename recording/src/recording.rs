@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 
 use mcap::write::NoSeek;
 
+use fes_shared::config::Compression;
 use fes_shared::messages::Message;
 
 /// CDR encapsulation header: little-endian plain CDR.
@@ -114,9 +115,9 @@ impl<D: Durable> std::fmt::Debug for Recording<D> {
 }
 
 impl Recording<File> {
-    /// Creates `path`, which must not exist; `compression` is `zstd`, `lz4` or `none`.
+    /// Creates `path`, which must not exist, its chunks compressed with `compression`.
     /// `wall_offset_ns` turns monotonic stamps into wall-clock log times.
-    pub fn create(path: &Path, compression: &str, wall_offset_ns: i64) -> Result<Self> {
+    pub fn create(path: &Path, compression: Compression, wall_offset_ns: i64) -> Result<Self> {
         let file = OpenOptions::new()
             .write(true)
             .create_new(true)
@@ -145,11 +146,16 @@ impl Recording<File> {
 
 impl<D: Durable> Recording<D> {
     /// A recording into `sink`; `name` only names it in messages. See [`Recording::create`].
-    pub fn with_sink(sink: D, name: &Path, compression: &str, wall_offset_ns: i64) -> Result<Self> {
+    pub fn with_sink(
+        sink: D,
+        name: &Path,
+        compression: Compression,
+        wall_offset_ns: i64,
+    ) -> Result<Self> {
         let compression = match compression {
-            "zstd" => Some(mcap::Compression::Zstd),
-            "lz4" => Some(mcap::Compression::Lz4),
-            _ => None,
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+            Compression::Lz4 => Some(mcap::Compression::Lz4),
+            Compression::None => None,
         };
         let writer = mcap::WriteOptions::new()
             .compression(compression)
@@ -259,7 +265,7 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("fes-rec-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("t.mcap");
-        let mut rec = Recording::create(&path, "zstd", 1_000).unwrap();
+        let mut rec = Recording::create(&path, Compression::Zstd, 1_000).unwrap();
         let mut samples = rec.add_channel::<Sample>().unwrap();
         let mut commands = rec.add_channel::<Command>().unwrap();
         for k in [0u64, 1, 2, 5] {
@@ -318,13 +324,13 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("fes-rec-exists-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("20260101-000000-fes.mcap");
-        let mut rec = Recording::create(&path, "zstd", 0).unwrap();
+        let mut rec = Recording::create(&path, Compression::Zstd, 0).unwrap();
         let mut ch = rec.add_channel::<Sample>().unwrap();
         rec.write(&mut ch, &Sample::default()).unwrap();
         rec.finish().unwrap();
         let before = std::fs::read(&path).unwrap();
 
-        let err = Recording::create(&path, "zstd", 0).unwrap_err();
+        let err = Recording::create(&path, Compression::Zstd, 0).unwrap_err();
         assert!(matches!(err, RecordingError::Exists { .. }), "{err}");
         let text = err.to_string();
         assert!(
@@ -388,7 +394,8 @@ mod tests {
     #[test]
     fn every_flush_syncs_what_was_written_before_it() {
         let probe = Probe::default();
-        let mut rec = Recording::with_sink(probe.clone(), Path::new("probe"), "zstd", 0).unwrap();
+        let mut rec =
+            Recording::with_sink(probe.clone(), Path::new("probe"), Compression::Zstd, 0).unwrap();
         let mut ch = rec.add_channel::<Sample>().unwrap();
         let mut seq = 0;
         for flush in 1..=3 {

@@ -249,6 +249,7 @@ fn lost_tail(buf: &[u8]) -> u64 {
 mod tests {
     use super::*;
     use crate::recording::Recording;
+    use fes_shared::config::Compression;
     use fes_shared::messages::{Message, Sample};
 
     fn dir(name: &str) -> PathBuf {
@@ -277,7 +278,7 @@ mod tests {
     fn a_killed_recording_is_recovered_up_to_its_last_flush() {
         let d = dir("killed");
         let (input, output) = (d.join("killed.mcap"), d.join("recovered.mcap"));
-        let mut rec = Recording::create(&input, "zstd", 0).unwrap();
+        let mut rec = Recording::create(&input, Compression::Zstd, 0).unwrap();
         rec.metadata("session", [("seed".to_string(), "1".to_string())].into())
             .unwrap();
         let mut ch = rec.add_channel::<Sample>().unwrap();
@@ -325,7 +326,7 @@ mod tests {
     fn recovery_stops_before_a_damaged_chunk_and_names_it() {
         let d = dir("crc");
         let input = d.join("in.mcap");
-        let mut rec = Recording::create(&input, "zstd", 0).unwrap();
+        let mut rec = Recording::create(&input, Compression::Zstd, 0).unwrap();
         let mut ch = rec.add_channel::<Sample>().unwrap();
         for k in 0..30 {
             let s = Sample {
@@ -442,7 +443,7 @@ mod tests {
     fn a_finished_recording_comes_back_whole_and_bad_inputs_are_errors() {
         let d = dir("finished");
         let (input, output) = (d.join("ok.mcap"), d.join("again.mcap"));
-        let mut rec = Recording::create(&input, "zstd", 0).unwrap();
+        let mut rec = Recording::create(&input, Compression::Zstd, 0).unwrap();
         let mut ch = rec.add_channel::<Sample>().unwrap();
         for k in 0..10 {
             rec.write(

@@ -68,7 +68,13 @@ impl std::fmt::Debug for Written {
 
 fn write(compression: &str, per_chunk: &[usize], finished: bool) -> Written {
     let sink = MemSink::default();
-    let mut rec = Recording::with_sink(sink.clone(), Path::new("mem"), compression, 0).unwrap();
+    let mut rec = Recording::with_sink(
+        sink.clone(),
+        Path::new("mem"),
+        compression.parse().unwrap(),
+        0,
+    )
+    .unwrap();
     let mut ch = rec.add_channel::<Sample>().unwrap();
     let (mut samples, mut flushes) = (Vec::new(), Vec::new());
     for &n in per_chunk {

@@ -17,7 +17,7 @@ pub struct CommonArgs {
     pub log_level: String,
     /// Device source, overriding device.source: `virtual`, `serial` or `replay:<file.mcap>`.
     #[arg(long)]
-    pub source: Option<String>,
+    pub source: Option<fes_shared::config::Source>,
     /// The board's serial port or pty, overriding device.serial.path.
     #[arg(long)]
     pub serial_path: Option<String>,

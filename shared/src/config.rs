@@ -246,7 +246,7 @@ pub struct Device {
     /// Device backend: `virtual` (the simulated subject of `[subject]`), `serial` (the board on
     /// `[device.serial]`: the exoskeleton, or `fes-board-sim` on a pty) or `replay:<file.mcap>`
     /// (the recorded samples of a session, republished; nothing is stimulated).
-    pub source: String,
+    pub source: Source,
     /// Session seconds per wall second. 1 = real time; >1 only with the virtual subject
     /// (10 runs ten minutes of session in one minute).
     pub time_scale: f64,
@@ -255,6 +255,59 @@ pub struct Device {
     pub replay_pace: ReplayPace,
     /// The board's serial port, used when `source = "serial"`.
     pub serial: Serial,
+}
+
+/// See [`Device::source`]. Written as one string in the config and on the command line
+/// (`virtual`, `serial`, `replay:<file.mcap>`), so it is parsed as one.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum Source {
+    /// The simulated subject of `[subject]`.
+    #[default]
+    Virtual,
+    /// The board on `[device.serial]`.
+    Serial,
+    /// The samples of a recorded session.
+    Replay(PathBuf),
+}
+
+impl std::str::FromStr for Source {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "virtual" => Ok(Self::Virtual),
+            "serial" => Ok(Self::Serial),
+            _ => match s.strip_prefix("replay:") {
+                Some(file) if !file.is_empty() => Ok(Self::Replay(PathBuf::from(file))),
+                _ => Err(format!(
+                    "device.source: unknown source '{s}' (known: virtual, serial, replay:<file.mcap>)"
+                )),
+            },
+        }
+    }
+}
+
+impl TryFrom<String> for Source {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        s.parse()
+    }
+}
+
+impl From<Source> for String {
+    fn from(s: Source) -> String {
+        s.to_string()
+    }
+}
+
+impl std::fmt::Display for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Virtual => f.write_str("virtual"),
+            Self::Serial => f.write_str("serial"),
+            Self::Replay(file) => write!(f, "replay:{}", file.display()),
+        }
+    }
 }
 
 /// The link to the board (`device.source = "serial"`), see docs/protocol.md.
@@ -293,7 +346,7 @@ pub enum ReplayPace {
 impl Default for Device {
     fn default() -> Self {
         Self {
-            source: "virtual".into(),
+            source: Source::Virtual,
             time_scale: 1.0,
             replay_pace: ReplayPace::Recorded,
             serial: Serial::default(),
@@ -304,7 +357,10 @@ impl Default for Device {
 impl Device {
     /// The recording a `replay:` source plays, if this is one.
     pub fn replay_file(&self) -> Option<&Path> {
-        self.source.strip_prefix("replay:").map(Path::new)
+        match &self.source {
+            Source::Replay(file) => Some(file),
+            _ => None,
+        }
     }
 
     /// Wall-clock length of one tick (ns).
@@ -616,6 +672,15 @@ impl Default for Kalman {
     }
 }
 
+/// See [`ParticleFilter::sensor_pdf`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorPdf {
+    #[default]
+    Product,
+    Mixture,
+}
+
 /// The particle filter of the paper (Section 4). Parameter vectors are `[a, b, c, d]` of eq. 1:
 /// a (N.m), b (1/us), c (N.m), d (us).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -638,7 +703,7 @@ pub struct ParticleFilter {
     pub sigma_v_nm: f64,
     /// Sensor pdf: `product` reads eq. 8 as exp(-lambda|u| - u^2/(2 sigma_v^2)) (the printed
     /// `+` grows without bound); `mixture` is an equal Gaussian-Laplace mixture.
-    pub sensor_pdf: String,
+    pub sensor_pdf: SensorPdf,
     /// Resample (systematic) when the effective sample size falls below this fraction of N.
     pub resample_below: f64,
     /// Length L of the moving average of eq. 11 (paper: 1000); until L estimates exist, the
@@ -660,7 +725,7 @@ impl Default for ParticleFilter {
             alpha: 0.5,
             lambda: 0.5,
             sigma_v_nm: 0.2,
-            sensor_pdf: "product".into(),
+            sensor_pdf: SensorPdf::Product,
             resample_below: 0.5,
             moving_average: 1000,
             walk_only_while_stimulating: false,
@@ -673,7 +738,7 @@ impl Default for ParticleFilter {
 pub struct Controller {
     /// `protocol` (the paper's stimulation protocol), `assist` (one protocol cycle to calibrate,
     /// then assist-as-needed, see `[assist]`) or `idle` (no stimulation).
-    pub mode: String,
+    pub mode: ControllerMode,
     /// How long the controller waits for Estimate k after Sample k before it commands without
     /// it, with FES at 0 (fraction of the wall tick; below 0.5, the half period acquisition waits
     /// for a command after a late wake-up).
@@ -683,9 +748,29 @@ pub struct Controller {
 impl Default for Controller {
     fn default() -> Self {
         Self {
-            mode: "protocol".into(),
+            mode: ControllerMode::Protocol,
             estimate_wait_fraction: 0.4,
         }
+    }
+}
+
+/// See [`Controller::mode`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerMode {
+    #[default]
+    Protocol,
+    Assist,
+    Idle,
+}
+
+impl std::fmt::Display for ControllerMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Protocol => "protocol",
+            Self::Assist => "assist",
+            Self::Idle => "idle",
+        })
     }
 }
 
@@ -772,7 +857,40 @@ pub struct Recorder {
     /// How often the recorder drains its subscribers (ms).
     pub poll_interval_ms: u64,
     /// Chunk compression: `zstd`, `lz4` or `none`.
-    pub compression: String,
+    pub compression: Compression,
+}
+
+/// See [`Recorder::compression`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Compression {
+    #[default]
+    Zstd,
+    Lz4,
+    None,
+}
+
+impl Compression {
+    pub const ALL: [Self; 3] = [Self::Zstd, Self::Lz4, Self::None];
+
+    /// The name in config files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Zstd => "zstd",
+            Self::Lz4 => "lz4",
+            Self::None => "none",
+        }
+    }
+}
+
+impl std::str::FromStr for Compression {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|c| c.name() == s)
+            .ok_or_else(|| format!("unknown compression '{s}' (known: zstd, lz4, none)"))
+    }
 }
 
 impl Default for Recorder {
@@ -780,7 +898,7 @@ impl Default for Recorder {
         Self {
             flush_interval_ms: 500,
             poll_interval_ms: 20,
-            compression: "zstd".into(),
+            compression: Compression::Zstd,
         }
     }
 }
@@ -913,8 +1031,21 @@ impl Config {
         toml::to_string(self).expect("config serialises")
     }
 
-    /// Checks every range the processes rely on; the error names the field.
+    /// Checks every range the processes rely on; the error names the field. Section by
+    /// section, in this order (a later section may rely on an earlier one's bounds).
     pub fn validate(&self) -> Result<(), ConfigError> {
+        self.validate_session_and_device()?;
+        self.validate_subject()?;
+        self.validate_protocol()?;
+        self.validate_estimator()?;
+        self.validate_controller()?;
+        self.validate_recorder_and_rt()?;
+        Ok(())
+    }
+
+    /// The session, the wake-up, the device, then the safety rules (after the time scale: the
+    /// watchdog's lower bound is in wall ticks).
+    fn validate_session_and_device(&self) -> Result<(), ConfigError> {
         let ns = &self.session.namespace;
         if ns.is_empty()
             || ns.len() > 32
@@ -931,39 +1062,26 @@ impl Config {
         positive_at_most("rt.spin_us", self.rt.spin_us, 5000.0)?;
 
         let d = &self.device;
-        match d.replay_file() {
-            _ if d.source == "virtual" => {}
-            _ if d.source == "serial" => {
-                if d.serial.path.is_empty() {
-                    return Err(invalid(
-                        "device.serial.path",
-                        "must name the board's port when device.source = \"serial\"",
-                    ));
-                }
-                if d.serial.baud == 0 {
-                    return Err(invalid("device.serial.baud", "must be > 0"));
-                }
-                if !(10..=1000).contains(&d.serial.timeout_ms) {
-                    return Err(invalid(
-                        "device.serial.timeout_ms",
-                        "must be 10..=1000 (one board tick to one second)",
-                    ));
-                }
-                if d.time_scale != 1.0 {
-                    return Err(invalid(
-                        "device.time_scale",
-                        "must be 1 with the serial board (its clock is real time)",
-                    ));
-                }
-            }
-            Some(file) if !file.as_os_str().is_empty() => {}
-            _ => {
+        if d.source == Source::Serial {
+            if d.serial.path.is_empty() {
                 return Err(invalid(
-                    "device.source",
-                    format!(
-                        "unknown source '{}' (known: virtual, serial, replay:<file.mcap>)",
-                        d.source
-                    ),
+                    "device.serial.path",
+                    "must name the board's port when device.source = \"serial\"",
+                ));
+            }
+            if d.serial.baud == 0 {
+                return Err(invalid("device.serial.baud", "must be > 0"));
+            }
+            if !(10..=1000).contains(&d.serial.timeout_ms) {
+                return Err(invalid(
+                    "device.serial.timeout_ms",
+                    "must be 10..=1000 (one board tick to one second)",
+                ));
+            }
+            if d.time_scale != 1.0 {
+                return Err(invalid(
+                    "device.time_scale",
+                    "must be 1 with the serial board (its clock is real time)",
                 ));
             }
         }
@@ -977,7 +1095,12 @@ impl Config {
                 "makes a tick shorter than 1% of the watchdog",
             ));
         }
+        Ok(())
+    }
 
+    /// The virtual subject.
+    fn validate_subject(&self) -> Result<(), ConfigError> {
+        let s = &self.safety;
         let sub = &self.subject;
         positive_at_most("subject.fatigue_factor", sub.fatigue_factor, 100.0)?;
         for (field, v) in [
@@ -1044,7 +1167,12 @@ impl Config {
                 "must be finite and >= 0",
             ));
         }
+        Ok(())
+    }
 
+    /// The stimulation protocol, within the safety rules.
+    fn validate_protocol(&self) -> Result<(), ConfigError> {
+        let s = &self.safety;
         let p = &self.protocol;
         if p.peaks_us.is_empty() {
             return Err(invalid(
@@ -1089,7 +1217,11 @@ impl Config {
                 ),
             ));
         }
+        Ok(())
+    }
 
+    /// The estimator kinds' parameters and calibration.
+    fn validate_estimator(&self) -> Result<(), ConfigError> {
         let e = &self.estimator;
         let ad = &e.adaptive;
         if !(1..=ADAPTIVE_MAX_LAGS).contains(&ad.lags_s.len()) {
@@ -1144,12 +1276,6 @@ impl Config {
         non_negative_at_most("estimator.pf.alpha", pf.alpha, 1.0)?;
         positive_at_most("estimator.pf.lambda", pf.lambda, 1000.0)?;
         positive_at_most("estimator.pf.sigma_v_nm", pf.sigma_v_nm, 100.0)?;
-        if !matches!(pf.sensor_pdf.as_str(), "product" | "mixture") {
-            return Err(invalid(
-                "estimator.pf.sensor_pdf",
-                format!("unknown '{}' (known: product, mixture)", pf.sensor_pdf),
-            ));
-        }
         non_negative_at_most("estimator.pf.resample_below", pf.resample_below, 1.0)?;
         if !(1..=1_000_000).contains(&pf.moving_average) {
             return Err(invalid("estimator.pf.moving_average", "must be 1-1000000"));
@@ -1160,14 +1286,12 @@ impl Config {
                 "must be at least 5 (four parameters)",
             ));
         }
+        Ok(())
+    }
 
+    /// The controller and its assist-as-needed plan.
+    fn validate_controller(&self) -> Result<(), ConfigError> {
         let c = &self.controller;
-        if !matches!(c.mode.as_str(), "protocol" | "assist" | "idle") {
-            return Err(invalid(
-                "controller.mode",
-                format!("unknown mode '{}' (known: protocol, assist, idle)", c.mode),
-            ));
-        }
         self.validate_assist()?;
         if !(c.estimate_wait_fraction > 0.0 && c.estimate_wait_fraction < 0.5) {
             // After a late wake-up acquisition waits only half a period for the command: a
@@ -1177,7 +1301,11 @@ impl Config {
                 "must be between 0 and 0.5 (a late tick gives the chain half a period)",
             ));
         }
+        Ok(())
+    }
 
+    /// The recorder and each process's real-time settings.
+    fn validate_recorder_and_rt(&self) -> Result<(), ConfigError> {
         let r = &self.recorder;
         if !(1..=1000).contains(&r.flush_interval_ms) {
             return Err(invalid(
@@ -1187,12 +1315,6 @@ impl Config {
         }
         if !(1..=200).contains(&r.poll_interval_ms) {
             return Err(invalid("recorder.poll_interval_ms", "must be 1-200"));
-        }
-        if !matches!(r.compression.as_str(), "zstd" | "lz4" | "none") {
-            return Err(invalid(
-                "recorder.compression",
-                format!("unknown '{}' (known: zstd, lz4, none)", r.compression),
-            ));
         }
 
         for (name, prt) in [
@@ -1466,7 +1588,10 @@ mod tests {
             assert_eq!(kind.name().parse::<EstimatorKind>(), Ok(kind));
         }
         let err = Config::parse("[estimator.adaptive]\nlags_s = []").unwrap_err();
-        assert!(err.to_string().contains("estimator.adaptive.lags_s"), "{err}");
+        assert!(
+            err.to_string().contains("estimator.adaptive.lags_s"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -5,7 +5,7 @@
 //! proptest draws from its own generator, seeded here with a fixed value (no failure files
 //! written): every run checks the same cases.
 
-use fes_shared::config::{self, Config};
+use fes_shared::config::{self, Compression, Config, ControllerMode};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 
@@ -51,8 +51,12 @@ fn valid_config() -> impl Strategy<Value = Config> {
     );
     let choices = (
         prop::sample::select(fes_shared::config::EstimatorKind::ALL.to_vec()),
-        prop::sample::select(vec!["protocol", "assist", "idle"]),
-        prop::sample::select(vec!["zstd", "lz4", "none"]),
+        prop::sample::select(vec![
+            ControllerMode::Protocol,
+            ControllerMode::Assist,
+            ControllerMode::Idle,
+        ]),
+        prop::sample::select(Compression::ALL.to_vec()),
         (1u64..=1000, 1u64..=200, 0u32..100),
     );
     (safety, session, choices).prop_map(|(safety, session, choices)| {
@@ -106,8 +110,8 @@ fn valid_config() -> impl Strategy<Value = Config> {
         }
         let (kind, mode, compression, (flush, poll, _)) = choices;
         c.estimator.kind = kind;
-        c.controller.mode = mode.into();
-        c.recorder.compression = compression.into();
+        c.controller.mode = mode;
+        c.recorder.compression = compression;
         (c.recorder.flush_interval_ms, c.recorder.poll_interval_ms) = (flush, poll);
         c
     })

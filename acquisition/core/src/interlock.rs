@@ -13,7 +13,7 @@
 //! same rules per session second. The watchdog guards the link to the controller and counts wall
 //! time.
 
-use fes_shared::config::{Config, TICK_NS};
+use fes_shared::config::{Config, ControllerMode, TICK_NS};
 use fes_shared::messages::{Command, Mode, sample_flags};
 
 use crate::device::{Drive, Motor, Reading};
@@ -126,7 +126,7 @@ impl Limits {
             motor_max_nm: s.motor_max_nm,
             motor_slew_nm_per_10ms: s.motor_slew_nm_per_10ms,
             sea_stiffness_nm_per_rad: cfg.subject.sea_stiffness_nm_per_rad,
-            assist_allowed: cfg.controller.mode == "assist",
+            assist_allowed: cfg.controller.mode == ControllerMode::Assist,
             time_scale: cfg.device.time_scale,
         }
     }
@@ -570,7 +570,7 @@ mod tests {
 
     fn assist_limits() -> Limits {
         let mut cfg = config();
-        cfg.controller.mode = "assist".into();
+        cfg.controller.mode = ControllerMode::Assist;
         Limits::from_config(&cfg)
     }
 

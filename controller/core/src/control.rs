@@ -1,7 +1,9 @@
 //! The command for one tick, from the sample, the estimate and the mode.
 
 use fes_shared::arm::ArmModel;
-use fes_shared::config::{Assist as AssistConfig, Config, Protocol as ProtocolConfig, Safety};
+use fes_shared::config::{
+    Assist as AssistConfig, Config, ControllerMode, Protocol as ProtocolConfig, Safety,
+};
 use fes_shared::messages::{
     Calibration, Command, Estimate, Mode, Sample, command_flags, estimate_flags, sample_flags,
 };
@@ -31,16 +33,12 @@ pub struct AssistPlan {
     pub safety: Safety,
 }
 
-#[derive(Debug, thiserror::Error)]
-#[error("unknown controller mode '{0}' (known: protocol, assist, idle)")]
-pub struct UnknownMode(pub String);
-
 impl Plan {
     /// The plan `controller.mode` names.
-    pub fn from_config(cfg: &Config) -> Result<Self, UnknownMode> {
-        Ok(match cfg.controller.mode.as_str() {
-            "protocol" => Self::Protocol(Protocol::new(&cfg.protocol)),
-            "assist" => Self::Assist(AssistPlan {
+    pub fn from_config(cfg: &Config) -> Self {
+        match cfg.controller.mode {
+            ControllerMode::Protocol => Self::Protocol(Protocol::new(&cfg.protocol)),
+            ControllerMode::Assist => Self::Assist(AssistPlan {
                 calibration: Protocol::new(&ProtocolConfig {
                     cycles: 0,
                     ..cfg.protocol.clone()
@@ -49,9 +47,8 @@ impl Plan {
                 arm: ArmModel::from_config(&cfg.subject),
                 safety: cfg.safety.clone(),
             }),
-            "idle" => Self::Idle,
-            other => return Err(UnknownMode(other.into())),
-        })
+            ControllerMode::Idle => Self::Idle,
+        }
     }
 }
 
@@ -246,12 +243,12 @@ mod tests {
     fn assist_calibrates_with_the_protocol_then_assists_and_goes_safe_on_a_sensor_fault() {
         let cfg = Config {
             controller: fes_shared::config::Controller {
-                mode: "assist".into(),
+                mode: ControllerMode::Assist,
                 ..Default::default()
             },
             ..Config::default()
         };
-        let Plan::Assist(plan) = Plan::from_config(&cfg).unwrap() else {
+        let Plan::Assist(plan) = Plan::from_config(&cfg) else {
             panic!("not an assist plan");
         };
         let mut c = Controller::new(Plan::Assist(plan.clone()));
@@ -317,15 +314,8 @@ mod tests {
         assert!(c.assist().is_none() && cmd.flags & command_flags::CALIBRATING != 0);
         let cmd = c.step(&s(k + 4), Some(&calibrated_estimate(k + 4)));
         assert_eq!(cmd.mode, Mode::Assist as u32);
-        assert!(
-            Plan::from_config(&Config {
-                controller: fes_shared::config::Controller {
-                    mode: "asist".into(),
-                    ..Default::default()
-                },
-                ..Config::default()
-            })
-            .is_err()
-        );
+        // A misspelt mode is refused where the config is read, not at this match.
+        let err = Config::parse("[controller]\nmode = \"asist\"").unwrap_err();
+        assert!(err.to_string().contains("asist"), "{err}");
     }
 }

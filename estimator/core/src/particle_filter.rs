@@ -91,10 +91,9 @@ impl PfSettings {
             alpha: c.alpha,
             lambda: c.lambda,
             sigma_v: c.sigma_v_nm,
-            pdf: if c.sensor_pdf == "mixture" {
-                SensorPdf::Mixture
-            } else {
-                SensorPdf::Product
+            pdf: match c.sensor_pdf {
+                fes_shared::config::SensorPdf::Product => SensorPdf::Product,
+                fes_shared::config::SensorPdf::Mixture => SensorPdf::Mixture,
             },
             resample_below: c.resample_below,
             moving_average: c.moving_average.max(1),
