@@ -121,10 +121,14 @@ fn check_board_watchdog(events: &[BoardEvent]) -> u64 {
             .any(|e| e.pw_us >= 60.0 && e.reason == "command"),
         "the board never stimulated: {events:?}"
     );
-    let stop = events
+    // The last watchdog line is the one the kill caused. An earlier one is the board's watchdog
+    // doing its job while the machine did not run acquisition for 30 ms of board time (seen
+    // with QEMU on a loaded machine), after which the host re-armed it.
+    let last = events
         .iter()
-        .find(|e| e.reason == "watchdog")
+        .rposition(|e| e.reason == "watchdog")
         .unwrap_or_else(|| panic!("no watchdog stop in the board's log: {events:?}"));
+    let stop = &events[last];
     assert_eq!(stop.pw_us, 0.0, "{stop:?}");
     let delay = stop.t_board_us
         - stop
@@ -135,11 +139,7 @@ fn check_board_watchdog(events: &[BoardEvent]) -> u64 {
         "the board's watchdog stopped stimulation {delay} us of board time after the last Drive"
     );
     // Nothing stimulated after it (the launcher stopped the board only after the others).
-    let after: Vec<&BoardEvent> = events
-        .iter()
-        .skip_while(|e| e.reason != "watchdog")
-        .filter(|e| e.pw_us > 0.0)
-        .collect();
+    let after: Vec<&BoardEvent> = events[last..].iter().filter(|e| e.pw_us > 0.0).collect();
     assert!(
         after.is_empty(),
         "stimulation after the watchdog: {after:?}"
