@@ -5,7 +5,7 @@
 //! proptest draws from its own generator, seeded here with a fixed value (no failure files
 //! written): every run checks the same cases.
 
-use fes_shared::config::{self, Config};
+use fes_shared::config::{self, Compression, Config, ControllerMode};
 use proptest::prelude::*;
 use proptest::test_runner::RngSeed;
 
@@ -50,9 +50,13 @@ fn valid_config() -> impl Strategy<Value = Config> {
         proptest::collection::vec((0u8..=99, proptest::option::of(0usize..64)), 4),
     );
     let choices = (
-        prop::sample::select(vec!["paper", "kalman", "static"]),
-        prop::sample::select(vec!["protocol", "assist", "idle"]),
-        prop::sample::select(vec!["zstd", "lz4", "none"]),
+        prop::sample::select(fes_shared::config::EstimatorKind::ALL.to_vec()),
+        prop::sample::select(vec![
+            ControllerMode::Protocol,
+            ControllerMode::Assist,
+            ControllerMode::Idle,
+        ]),
+        prop::sample::select(Compression::ALL.to_vec()),
         (1u64..=1000, 1u64..=200, 0u32..100),
     );
     (safety, session, choices).prop_map(|(safety, session, choices)| {
@@ -105,9 +109,9 @@ fn valid_config() -> impl Strategy<Value = Config> {
             (prt.priority, prt.cpu) = (priority, cpu);
         }
         let (kind, mode, compression, (flush, poll, _)) = choices;
-        c.estimator.kind = kind.into();
-        c.controller.mode = mode.into();
-        c.recorder.compression = compression.into();
+        c.estimator.kind = kind;
+        c.controller.mode = mode;
+        c.recorder.compression = compression;
         (c.recorder.flush_interval_ms, c.recorder.poll_interval_ms) = (flush, poll);
         c
     })
