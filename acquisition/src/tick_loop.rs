@@ -85,22 +85,7 @@ pub fn run(
         tick_until_stopped(cfg, &mut core, device.as_mut(), &mut ports, shutdown)
     }));
 
-    // Rule 4: stimulation off before anything else shuts down, also after an error or a panic.
-    let off = device.apply(core.shutdown());
-    // A board also gets its explicit STOP; its own watchdog covers a failure of this one.
-    if let Err(e) = device.stop() {
-        warn!("device stop after the shutdown drive: {e}");
-    }
-    let stopped_at = monotonic_ns();
-    // The recording's proof that stimulation went off: one last sample with the drive left
-    // applied. Best effort: after an IPC failure there may be nobody to send it to.
-    let final_sent = ports.samples.publish(core.final_sample(stopped_at));
-    if let (Some(link), Some(mut report)) = (&ports.link, device.link_report()) {
-        report.flags |= link_flags::FINAL;
-        if let Err(e) = link.publish(report) {
-            warn!("could not publish the link's final report: {e}");
-        }
-    }
+    let (off, final_sent, stopped_at) = stop_stimulation(&mut core, device.as_mut(), &ports);
     let result = match result {
         Ok(r) => r,
         Err(panic) => {
@@ -127,6 +112,36 @@ pub fn run(
     ports.status.finish(&ports.counters, &ports.latency)?;
     off.context("device: stimulation off at shutdown")?;
     result
+}
+
+/// Rule 4: stimulation off before anything else shuts down, also after an error or a panic;
+/// then the board's STOP, and the final sample (the recording's proof that stimulation went
+/// off) with the link's final report. Returns the stop's outcome, the final sample's, and when
+/// stimulation went off (monotonic ns).
+fn stop_stimulation(
+    core: &mut TickCore,
+    device: &mut dyn Device,
+    ports: &Ports,
+) -> (
+    Result<(), fes_acquisition_core::device::DeviceError>,
+    Result<u64, fes_runtime::ipc::IpcError>,
+    u64,
+) {
+    let off = device.apply(core.shutdown());
+    // A board also gets its explicit STOP; its own watchdog covers a failure of this one.
+    if let Err(e) = device.stop() {
+        warn!("device stop after the shutdown drive: {e}");
+    }
+    let stopped_at = monotonic_ns();
+    // Best effort: after an IPC failure there may be nobody to send it to.
+    let final_sent = ports.samples.publish(core.final_sample(stopped_at));
+    if let (Some(link), Some(mut report)) = (&ports.link, device.link_report()) {
+        report.flags |= link_flags::FINAL;
+        if let Err(e) = link.publish(report) {
+            warn!("could not publish the link's final report: {e}");
+        }
+    }
+    (off, final_sent, stopped_at)
 }
 
 fn tick_until_stopped(
@@ -188,31 +203,46 @@ fn tick_until_stopped(
         device
             .apply(settled.verdict.drive)
             .context("device write")?;
-        if settled.verdict.newly_tripped {
-            // The stamp (monotonic, after the device write) lets people time the stop.
-            warn!(
-                "interlock tripped at tick {k}: {}; stimulation off at t_mono_ns={}",
-                settled.verdict.reason.describe(),
-                monotonic_ns()
-            );
-        } else if settled.rearmed {
-            info!("interlock armed at tick {k}: valid commands");
-        }
-        if let Some(l) = settled.latency_ns {
-            ports.latency.record(Hop::EndToEnd, l);
-        }
-        let c = &mut ports.counters;
-        c.deadline_misses += u64::from(settled.deadline_missed);
-        c.seq = k;
-        c.t_sample_ns = wake;
-        c.ticks = k + 1;
-        c.interlock_trips = core.interlock().trips();
-        ports.status.tick(now, &ports.counters, &ports.latency)?;
-        if k % LINK_REPORT_TICKS == 0
-            && let (Some(link), Some(report)) = (&ports.link, device.link_report())
-        {
-            link.publish(report)?;
-        }
+        report_tick(core, device, ports, &settled, k, wake, now)?;
+    }
+    Ok(())
+}
+
+/// What a settled tick leaves behind: the log line of a trip or a re-arm, the end-to-end
+/// latency, the counters, the 1 Hz status and, every second, the link's report.
+fn report_tick(
+    core: &TickCore,
+    device: &dyn Device,
+    ports: &mut Ports,
+    settled: &fes_acquisition_core::tick::Settled,
+    k: u64,
+    wake: u64,
+    now: u64,
+) -> anyhow::Result<()> {
+    if settled.verdict.newly_tripped {
+        // The stamp (monotonic, after the device write) lets people time the stop.
+        warn!(
+            "interlock tripped at tick {k}: {}; stimulation off at t_mono_ns={}",
+            settled.verdict.reason.describe(),
+            monotonic_ns()
+        );
+    } else if settled.rearmed {
+        info!("interlock armed at tick {k}: valid commands");
+    }
+    if let Some(l) = settled.latency_ns {
+        ports.latency.record(Hop::EndToEnd, l);
+    }
+    let c = &mut ports.counters;
+    c.deadline_misses += u64::from(settled.deadline_missed);
+    c.seq = k;
+    c.t_sample_ns = wake;
+    c.ticks = k + 1;
+    c.interlock_trips = core.interlock().trips();
+    ports.status.tick(now, &ports.counters, &ports.latency)?;
+    if k % LINK_REPORT_TICKS == 0
+        && let (Some(link), Some(report)) = (&ports.link, device.link_report())
+    {
+        link.publish(report)?;
     }
     Ok(())
 }

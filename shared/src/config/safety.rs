@@ -58,7 +58,8 @@ impl Default for Safety {
 }
 
 impl Config {
-    /// The interlock's rules within their hard bounds (rule 8).
+    /// The interlock's rules within their hard bounds (rule 8): stimulation's first, then the
+    /// motor's and the elbow's.
     pub(super) fn validate_safety(&self) -> Result<(), ConfigError> {
         let s = &self.safety;
         positive_at_most("safety.pw_max_us", s.pw_max_us, HARD_PW_LIMIT_US)?;
@@ -111,6 +112,12 @@ impl Config {
                 ),
             ));
         }
+        self.validate_safety_motor_and_angles()
+    }
+
+    /// The motor's limits and the elbow's range.
+    fn validate_safety_motor_and_angles(&self) -> Result<(), ConfigError> {
+        let s = &self.safety;
         positive_at_most(
             "safety.max_deflection_rad",
             s.max_deflection_rad,
