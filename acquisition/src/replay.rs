@@ -13,7 +13,7 @@ use tracing::{info, warn};
 
 use fes_recording::reading::SessionLog;
 use fes_runtime::clock::{monotonic_ns, sleep_until};
-use fes_runtime::ipc::Ipc;
+use fes_runtime::ipc::{Ipc, Pub, Sub};
 use fes_runtime::latency::{Hop, Latency};
 use fes_shared::config::{Config, ReplayPace};
 use fes_shared::messages::{Command, Process, Sample, sample_flags};
@@ -28,17 +28,9 @@ const LOCKSTEP_TIMEOUT: Duration = Duration::from_secs(2);
 /// Delay before the first sample, as in the live loop (every peer is listening by then).
 const START_DELAY_NS: u64 = 20_000_000;
 
-pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
-    let file = cfg
-        .device
-        .replay_file()
-        .context("replay needs device.source = replay:<file.mcap>")?;
-    let log = SessionLog::read(file)?;
-    anyhow::ensure!(
-        !log.samples.is_empty(),
-        "{} holds no samples to replay",
-        file.display()
-    );
+/// Warns when what the estimator's output depends on differs from the recording's: the
+/// estimates will then not be the recorded ones.
+fn warn_if_config_differs(cfg: &Config, log: &SessionLog) {
     match log.config_toml().map(Config::parse) {
         Some(Ok(recorded)) => {
             // What the estimator computes depends on these alone (the samples are fixed).
@@ -56,6 +48,102 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         Some(Err(e)) => warn!("the recording's config does not load in this version: {e}"),
         None => warn!("the recording holds no config; cannot check it matches"),
     }
+}
+
+/// The replay's clock: sample i goes out at `t0 + i * period` (recorded pace) or as soon as the
+/// last one was answered (lock step).
+struct Pace {
+    t0: u64,
+    period: u64,
+    lockstep: bool,
+    /// The last command's latency, carried in the next sample as live.
+    last_latency_ns: u64,
+}
+
+impl Pace {
+    fn scheduled(&self, i: u64) -> u64 {
+        self.t0 + i * self.period
+    }
+
+    /// Publishes replayed sample `i` at its time with this run's stamps; returns its wake time.
+    fn publish(
+        &self,
+        i: u64,
+        recorded: &Sample,
+        samples: &Pub<Sample>,
+        latency: &mut Latency,
+    ) -> anyhow::Result<u64> {
+        if !self.lockstep {
+            sleep_until(self.scheduled(i));
+        }
+        let wake = monotonic_ns();
+        let t_pub = samples.publish(Sample {
+            t_sample_ns: wake,
+            command_latency_ns: self.last_latency_ns,
+            flags: recorded.flags | sample_flags::REPLAYED,
+            ..*recorded
+        })?;
+        latency.record(Hop::Compute, t_pub - wake);
+        Ok(wake)
+    }
+
+    /// Waits for Command `k`: until the next tick (or half a period after a late wake-up), or
+    /// in lock step until `LOCKSTEP_TIMEOUT`, after which the replay fails. When it arrived.
+    fn wait_command(
+        &self,
+        i: u64,
+        k: u64,
+        wake: u64,
+        commands: &Sub<Command>,
+        shutdown: &Shutdown,
+    ) -> anyhow::Result<Option<u64>> {
+        let until = if self.lockstep {
+            wake + LOCKSTEP_TIMEOUT.as_nanos() as u64
+        } else {
+            self.scheduled(i + 1).max(wake + self.period / 2)
+        };
+        let arrived = wait_for(commands, until, Some(shutdown), |r| Ok(r.command.seq == k))?
+            .map(|r| r.arrived_ns);
+        if arrived.is_none() && self.lockstep {
+            anyhow::bail!(
+                "no command for replayed sample {k} within {} s: is the controller running?",
+                LOCKSTEP_TIMEOUT.as_secs()
+            );
+        }
+        Ok(arrived)
+    }
+}
+
+/// The recording's final sample (its proof that stimulation went off) closes the replay's
+/// recording too, so both have the same samples; nothing waits for an answer to it.
+fn publish_final(log: &SessionLog, samples: &Pub<Sample>) -> anyhow::Result<()> {
+    if let Some(last) = log
+        .samples
+        .iter()
+        .rev()
+        .find(|s| s.flags & sample_flags::FINAL != 0)
+    {
+        samples.publish(Sample {
+            t_sample_ns: monotonic_ns(),
+            flags: last.flags | sample_flags::REPLAYED,
+            ..*last
+        })?;
+    }
+    Ok(())
+}
+
+pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let file = cfg
+        .device
+        .replay_file()
+        .context("replay needs device.source = replay:<file.mcap>")?;
+    let log = SessionLog::read(file)?;
+    anyhow::ensure!(
+        !log.samples.is_empty(),
+        "{} holds no samples to replay",
+        file.display()
+    );
+    warn_if_config_differs(cfg, &log);
 
     let ipc = Ipc::open("acquisition", &cfg.session.namespace)?.with_wake(
         fes_runtime::ipc::Wake::from_config(&cfg.rt, cfg.device.wall_tick_ns()),
@@ -77,10 +165,12 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         }
     );
 
-    let period = cfg.device.wall_tick_ns();
-    let lockstep = cfg.device.replay_pace == ReplayPace::Lockstep;
-    let t0 = monotonic_ns() + START_DELAY_NS;
-    let mut last_latency_ns = 0;
+    let mut pace = Pace {
+        t0: monotonic_ns() + START_DELAY_NS,
+        period: cfg.device.wall_tick_ns(),
+        lockstep: cfg.device.replay_pace == ReplayPace::Lockstep,
+        last_latency_ns: 0,
+    };
     // Paced by position in the file, not by seq: a recording whose acquisition was restarted
     // starts its seq again from 0.
     // A recorded FINAL sample answers no tick (the recording's proof that stimulation went off).
@@ -92,62 +182,21 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         if shutdown.requested() {
             break;
         }
-        let k = recorded.seq;
-        let scheduled = t0 + i as u64 * period;
-        if !lockstep {
-            sleep_until(scheduled);
+        let wake = pace.publish(i as u64, recorded, &samples, &mut latency)?;
+        let arrived = pace.wait_command(i as u64, recorded.seq, wake, &commands, shutdown)?;
+        let missed = arrived.is_none_or(|t| !pace.lockstep && t > pace.scheduled(i as u64 + 1));
+        counters.deadline_misses += u64::from(missed);
+        pace.last_latency_ns = arrived.map_or(0, |t| t - wake);
+        if arrived.is_some() {
+            latency.record(Hop::EndToEnd, pace.last_latency_ns);
         }
-        let wake = monotonic_ns();
-        let t_pub = samples.publish(Sample {
-            t_sample_ns: wake,
-            command_latency_ns: last_latency_ns,
-            flags: recorded.flags | sample_flags::REPLAYED,
-            ..*recorded
-        })?;
-        latency.record(Hop::Compute, t_pub - wake);
-
-        let until = if lockstep {
-            wake + LOCKSTEP_TIMEOUT.as_nanos() as u64
-        } else {
-            (scheduled + period).max(wake + period / 2)
-        };
-        match wait_for(&commands, until, Some(shutdown), |r| Ok(r.command.seq == k))? {
-            Some(r) => {
-                let arrived = r.arrived_ns;
-                last_latency_ns = arrived - wake;
-                latency.record(Hop::EndToEnd, last_latency_ns);
-                if !lockstep && arrived > scheduled + period {
-                    counters.deadline_misses += 1;
-                }
-            }
-            None if lockstep => anyhow::bail!(
-                "no command for replayed sample {k} within {} s: is the controller running?",
-                LOCKSTEP_TIMEOUT.as_secs()
-            ),
-            None => {
-                last_latency_ns = 0;
-                counters.deadline_misses += 1;
-            }
-        }
-        counters.seq = k;
+        counters.seq = recorded.seq;
         counters.t_sample_ns = wake;
         counters.ticks += 1;
         status.tick(monotonic_ns(), &counters, &latency)?;
     }
-    // The recording's final sample (its proof that stimulation went off) closes the replay's
-    // recording too, so both have the same samples; nothing waits for an answer to it.
-    if let Some(last) = log
-        .samples
-        .iter()
-        .rev()
-        .find(|s| s.flags & sample_flags::FINAL != 0)
-        .filter(|_| !shutdown.requested())
-    {
-        samples.publish(Sample {
-            t_sample_ns: monotonic_ns(),
-            flags: last.flags | sample_flags::REPLAYED,
-            ..*last
-        })?;
+    if !shutdown.requested() {
+        publish_final(&log, &samples)?;
     }
     info!(
         "replay done: {} of {} samples, {} deadline misses",
