@@ -107,6 +107,44 @@ impl Sinks {
     }
 }
 
+/// Feeds every byte the host wrote to the board (board time `t_us`).
+fn receive(
+    pty: &mut pty::Pty,
+    board: &mut Board<SubjectHardware>,
+    sinks: &mut Sinks,
+    t_us: u64,
+    rx: &mut [u8],
+) -> anyhow::Result<()> {
+    loop {
+        match pty.master.read(rx) {
+            Ok(0) => return Ok(()),
+            Ok(n) => {
+                for &b in &rx[..n] {
+                    let out = board.on_rx_byte(t_us, b);
+                    sinks.emit(t_us, &out)?;
+                }
+            }
+            Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(()),
+            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e).context("read the pty"),
+        }
+    }
+}
+
+/// Writes the frames that are due to the host.
+fn transmit(pty: &mut pty::Pty, tx: &[u8]) -> anyhow::Result<()> {
+    if tx.is_empty() {
+        return Ok(());
+    }
+    match pty.master.write(tx) {
+        // A full pty (no host reading) loses frames, as a UART with nobody listening does; a
+        // partial frame is resynchronised by the host's decoder.
+        Ok(_) => Ok(()),
+        Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => Ok(()),
+        Err(e) => Err(e).context("write the pty"),
+    }
+}
+
 fn run(args: Args) -> anyhow::Result<()> {
     let params = match &args.config {
         Some(path) => Config::load(path)?.subject.params(),
@@ -168,31 +206,10 @@ fn run(args: Args) -> anyhow::Result<()> {
             sinks.emit(done_ms * 1000, &out)?;
         }
         let t_us = done_ms * 1000;
-        loop {
-            match pty.master.read(&mut rx) {
-                Ok(0) => break,
-                Ok(n) => {
-                    for &b in &rx[..n] {
-                        let out = board.on_rx_byte(t_us, b);
-                        sinks.emit(t_us, &out)?;
-                    }
-                }
-                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-                Err(e) => return Err(e).context("read the pty"),
-            }
-        }
+        receive(&mut pty, &mut board, &mut sinks, t_us, &mut rx)?;
         tx.clear();
         sinks.faults.due(t_us, &mut tx);
-        if !tx.is_empty() {
-            match pty.master.write(&tx) {
-                // A full pty (no host reading) loses frames, as a UART with nobody listening
-                // does; a partial frame is resynchronised by the host's decoder.
-                Ok(_) => {}
-                Err(e) if matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::Interrupted) => {}
-                Err(e) => return Err(e).context("write the pty"),
-            }
-        }
+        transmit(&mut pty, &tx)?;
     }
     let t_us = done_ms * 1000;
     let event = board.shutdown(t_us).unwrap_or(Event {
