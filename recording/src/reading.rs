@@ -222,36 +222,7 @@ impl SessionLog {
                     let schema = schemas
                         .get(&c.schema_id)
                         .map(|(n, e, d)| (n.as_str(), e.as_str(), d.as_slice()));
-                    let topic = c.topic.as_str();
-                    let slot = if topic == topic_of::<Sample>() {
-                        check_schema::<Sample>(path, topic, schema)?;
-                        Slot::Sample
-                    } else if topic == topic_of::<Estimate>() {
-                        check_schema::<Estimate>(path, topic, schema)?;
-                        Slot::Estimate
-                    } else if topic == topic_of::<Command>() {
-                        check_schema::<Command>(path, topic, schema)?;
-                        Slot::Command
-                    } else if topic == topic_of::<Calibration>() {
-                        check_schema::<Calibration>(path, topic, schema)?;
-                        Slot::Calibration
-                    } else if topic == topic_of::<Status>() {
-                        check_schema::<Status>(path, topic, schema)?;
-                        Slot::Status
-                    } else if topic == topic_of::<Link>() {
-                        check_schema::<Link>(path, topic, schema)?;
-                        Slot::Link
-                    } else {
-                        Slot::Other
-                    };
-                    if slot != Slot::Other && c.message_encoding != "cdr" {
-                        return Err(ReadError::Schema {
-                            path: path.into(),
-                            topic: c.topic.clone(),
-                            found: format!("message encoding {}", c.message_encoding),
-                            expected: "cdr".into(),
-                        });
-                    }
+                    let slot = channel_slot(path, &c, schema)?;
                     slots.insert(c.id, (slot, c.topic.clone()));
                 }
                 Record::Message { header, data } => {
@@ -317,6 +288,46 @@ impl SessionLog {
     pub fn config_toml(&self) -> Option<&str> {
         self.metadata.get("config")?.get("toml").map(String::as_str)
     }
+}
+
+/// Which of the session's topics channel `c` carries, after checking its schema and encoding
+/// are the ones this version writes; `Slot::Other` for a topic it does not know.
+fn channel_slot(
+    path: &Path,
+    c: &mcap::records::Channel,
+    schema: Option<(&str, &str, &[u8])>,
+) -> Result<Slot, ReadError> {
+    let topic = c.topic.as_str();
+    let slot = if topic == topic_of::<Sample>() {
+        check_schema::<Sample>(path, topic, schema)?;
+        Slot::Sample
+    } else if topic == topic_of::<Estimate>() {
+        check_schema::<Estimate>(path, topic, schema)?;
+        Slot::Estimate
+    } else if topic == topic_of::<Command>() {
+        check_schema::<Command>(path, topic, schema)?;
+        Slot::Command
+    } else if topic == topic_of::<Calibration>() {
+        check_schema::<Calibration>(path, topic, schema)?;
+        Slot::Calibration
+    } else if topic == topic_of::<Status>() {
+        check_schema::<Status>(path, topic, schema)?;
+        Slot::Status
+    } else if topic == topic_of::<Link>() {
+        check_schema::<Link>(path, topic, schema)?;
+        Slot::Link
+    } else {
+        Slot::Other
+    };
+    if slot != Slot::Other && c.message_encoding != "cdr" {
+        return Err(ReadError::Schema {
+            path: path.into(),
+            topic: c.topic.clone(),
+            found: format!("message encoding {}", c.message_encoding),
+            expected: "cdr".into(),
+        });
+    }
+    Ok(slot)
 }
 
 #[cfg(test)]
