@@ -333,6 +333,21 @@ fn us(h: &Histogram<u64>, q: f64) -> String {
 }
 
 fn summary(log: &SessionLog, source: &Path, ticks: &[Tick<'_>], h: &HopHistograms) -> String {
+    let mut md = session_table(log, source, ticks);
+    md += &estimation_table(log, ticks);
+    md += &latency_table(h);
+    let assist = assisted(log);
+    if !assist.is_empty() {
+        md += &assist_summary(&assist);
+    }
+    md += "\nFigures: calibration, torque, parameters, stimulation, latency";
+    md += if assist.is_empty() { "" } else { ", assist" };
+    md += " (each .png and .svg).\n";
+    md
+}
+
+/// The session's facts: who, what software, how long, misses, trips, what the recorder missed.
+fn session_table(log: &SessionLog, source: &Path, ticks: &[Tick<'_>]) -> String {
     let mut md = String::new();
     let session = log.metadata.get("session");
     let meta = |k: &str| {
@@ -393,7 +408,12 @@ fn summary(log: &SessionLog, source: &Path, ticks: &[Tick<'_>], h: &HopHistogram
             .sum();
         let _ = writeln!(md, "| messages the recorder missed | {missing} |");
     }
+    md
+}
 
+/// The calibration and the estimators' errors over the calibrated ticks.
+fn estimation_table(log: &SessionLog, ticks: &[Tick<'_>]) -> String {
+    let mut md = String::new();
     let _ = writeln!(md, "\n## Estimation (calibrated ticks)\n");
     if let Some(c) = log.calibrations.last() {
         let [a, b, cc, d] = c.x;
@@ -430,7 +450,12 @@ fn summary(log: &SessionLog, source: &Path, ticks: &[Tick<'_>], h: &HopHistogram
             (e.tau_model_nm, s.tau_fes_true_nm)
         });
     }
+    md
+}
 
+/// Per-hop latency percentiles.
+fn latency_table(h: &HopHistograms) -> String {
+    let mut md = String::new();
     let _ = writeln!(md, "\n## Latency (us)\n");
     md += "| hop | n | p50 | p99 | p99.9 | max |\n| --- | --- | --- | --- | --- | --- |\n";
     for (name, hist) in [
@@ -448,13 +473,6 @@ fn summary(log: &SessionLog, source: &Path, ticks: &[Tick<'_>], h: &HopHistogram
             us(hist, 1.0)
         );
     }
-    let assist = assisted(log);
-    if !assist.is_empty() {
-        md += &assist_summary(&assist);
-    }
-    md += "\nFigures: calibration, torque, parameters, stimulation, latency";
-    md += if assist.is_empty() { "" } else { ", assist" };
-    md += " (each .png and .svg).\n";
     md
 }
 
