@@ -11,7 +11,7 @@
 //! Pings run outside a session (a Hello resets the board to Unarmed). Wall times on a shared VM
 //! swing between hours: compare the rows of one run, not runs.
 
-use std::io::{BufRead, BufReader, ErrorKind, Read, Write};
+use std::io::{ErrorKind, Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
@@ -23,6 +23,7 @@ use hdrhistogram::Histogram;
 use serde::Serialize;
 
 use fes_board_sim::pty::Pty;
+use fes_board_sim::spawn::{qemu_command, wait_for_pty};
 use fes_link::{Frame, Hello, MAX_FRAME_LEN, PROTOCOL_VERSION, encode};
 use fes_runtime::clock::monotonic_ns;
 use fes_serial::SerialDevice;
@@ -74,21 +75,7 @@ pub fn run(pings: u64, bin_dir: &Path, qemu: Option<(&Path, &Path)>) -> anyhow::
     board.stop();
     if let Some((qemu, elf)) = qemu {
         let log = std::env::temp_dir().join(format!("fes-bench-link-{}.jsonl", std::process::id()));
-        let mut board = Spawned::start(
-            Command::new(qemu)
-                .args([
-                    "-M",
-                    "netduinoplus2",
-                    "-nographic",
-                    "-monitor",
-                    "none",
-                    "-kernel",
-                ])
-                .arg(elf)
-                .args(["-serial", "pty", "-serial"])
-                .arg(format!("file:{}", log.display()))
-                .stdout(Stdio::piped()),
-        )?;
+        let mut board = Spawned::start(&mut qemu_command(qemu, &elf, &log))?;
         let h = board_pings(&board.pty, pings);
         board.stop();
         let _ = std::fs::remove_file(&log);
@@ -209,26 +196,12 @@ impl Spawned {
         let mut child = cmd
             .spawn()
             .with_context(|| format!("start {:?}", cmd.get_program()))?;
-        let out = child.stdout.take().expect("piped stdout");
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(out).lines().map_while(Result::ok) {
-                let pty = line
-                    .strip_prefix("pty ")
-                    .or_else(|| line.split("char device redirected to ").nth(1))
-                    .and_then(|r| r.split_whitespace().next())
-                    .map(str::to_string);
-                if let Some(p) = pty {
-                    let _ = tx.send(p);
-                }
-            }
-        });
-        match rx.recv_timeout(Duration::from_secs(10)) {
+        match wait_for_pty(&mut child, Duration::from_secs(10), |_| {}) {
             Ok(pty) => Ok(Self { child, pty }),
-            Err(_) => {
+            Err(e) => {
                 let _ = child.kill();
                 let _ = child.wait();
-                bail!("{:?} named no pty within 10 s", cmd.get_program())
+                Err(e).with_context(|| format!("{:?}", cmd.get_program()))
             }
         }
     }

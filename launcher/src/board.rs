@@ -7,13 +7,12 @@
 //! never stopped by the PC, so everything the session does (acquisition's STOP, or acquisition
 //! dying and the board's own watchdog acting) happens while the board runs and is in its log.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
 use std::time::Duration;
 
 use anyhow::{Context, bail};
+use fes_board_sim::spawn::{qemu_command, wait_for_pty};
 use fes_runtime::shutdown::SUPERVISOR_ENV;
 
 /// How long a board may take to offer its pty (QEMU loads the firmware first).
@@ -138,29 +137,17 @@ impl Board {
                     }
                 }
                 // USART1 is the link (a pty), USART2 the event log (a file): firmware/qemu/run.sh.
-                spawn(
-                    crate::parent_death::terminate_with_parent(&mut Command::new(qemu))
-                        .args([
-                            "-M",
-                            "netduinoplus2",
-                            "-nographic",
-                            "-monitor",
-                            "none",
-                            "-kernel",
-                        ])
-                        .arg(elf)
-                        .args(["-serial", "pty", "-serial"])
-                        .arg(format!("file:{}", spec.event_log.display()))
-                        .stdout(Stdio::piped()),
-                )?
+                let mut cmd = qemu_command(qemu, elf, &spec.event_log);
+                spawn(crate::parent_death::terminate_with_parent(&mut cmd))?
             }
         };
-        let pty = match wait_for_pty(&mut child) {
+        // The rest of the board's stream goes to the launcher's stderr.
+        let pty = match wait_for_pty(&mut child, PTY_TIMEOUT, |line| eprintln!("board: {line}")) {
             Ok(p) => p,
             Err(e) => {
                 let _ = child.kill();
                 let _ = child.wait();
-                return Err(e);
+                return Err(e.into());
             }
         };
         Ok(Self {
@@ -231,58 +218,9 @@ fn spawn(cmd: &mut Command) -> anyhow::Result<Child> {
         .with_context(|| format!("start {:?}", cmd.get_program()))
 }
 
-/// The pty the board names on stdout: `pty /dev/pts/N` (fes-board-sim's first line) or
-/// `char device redirected to /dev/pts/N (label serial0)` (QEMU 7.2). The rest of the stream is
-/// passed on to the launcher's stderr.
-fn wait_for_pty(child: &mut Child) -> anyhow::Result<String> {
-    let stream = child.stdout.take().expect("piped stdout");
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut sent = false;
-        for line in BufReader::new(stream).lines() {
-            let Ok(line) = line else { break };
-            if !sent && let Some(pty) = pty_in(&line) {
-                let _ = tx.send(pty);
-                sent = true;
-            } else {
-                eprintln!("board: {line}");
-            }
-        }
-    });
-    match rx.recv_timeout(PTY_TIMEOUT) {
-        Ok(pty) => Ok(pty),
-        Err(_) => {
-            let status = child.try_wait().ok().flatten();
-            match status {
-                Some(st) => bail!("the board exited before it named its pty ({st})"),
-                None => bail!("the board named no pty within {} s", PTY_TIMEOUT.as_secs()),
-            }
-        }
-    }
-}
-
-/// The pty path in one line of a board's output, if it names one.
-fn pty_in(line: &str) -> Option<String> {
-    if let Some(p) = line.strip_prefix("pty ") {
-        return Some(p.trim().to_string());
-    }
-    let rest = line.split("char device redirected to ").nth(1)?;
-    rest.split_whitespace().next().map(str::to_string)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn the_pty_is_found_in_both_boards_words() {
-        assert_eq!(pty_in("pty /dev/pts/7"), Some("/dev/pts/7".into()));
-        assert_eq!(
-            pty_in("char device redirected to /dev/pts/3 (label serial0)"),
-            Some("/dev/pts/3".into())
-        );
-        assert_eq!(pty_in("fes-board-sim: shutdown at board time 5 ms"), None);
-    }
 
     #[test]
     fn fault_options_become_the_emulators_options() {
