@@ -1,8 +1,8 @@
 //! Writing a session into MCAP.
 //!
-//! A payload is a flat `#[repr(C)]` struct with no padding, so its bytes after the 4-byte CDR
-//! header `00 01 00 00` (little-endian CDR) are exactly what a ROS 2 CDR encoder would emit: the
-//! recorder never serialises field by field. The writer runs in no-seek mode, so a file cut off by
+//! Each topic's channel (topic, `ros2msg` schema, CDR bytes) is declared in
+//! [`fes_shared::messages::channel`], which the live view serves as well. The writer runs in
+//! no-seek mode, so a file cut off by
 //! a crash still ends on a record boundary that stream readers (and `recover`) can read up to.
 //!
 //! What survives what: a new file never replaces an existing one (`create_new`: a clock set back
@@ -20,14 +20,8 @@ use mcap::write::NoSeek;
 
 use fes_shared::config::Compression;
 use fes_shared::messages::Message;
-
-/// CDR encapsulation header: little-endian plain CDR.
-pub const CDR_HEADER: [u8; 4] = [0x00, 0x01, 0x00, 0x00];
-
-/// The MCAP topic of a payload type, for example `/fes/sample`.
-pub fn topic_of<M: Message>() -> String {
-    format!("/fes/{}", M::TOPIC)
-}
+pub use fes_shared::messages::channel::{CDR_HEADER, topic_of};
+use fes_shared::messages::channel::{ChannelSpec, encode_cdr, log_time_ns};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
@@ -174,12 +168,18 @@ impl<D: Durable> Recording<D> {
 
     /// Adds the schema and channel of one payload type.
     pub fn add_channel<M: Message>(&mut self) -> Result<Channel<M>> {
-        let schema = self
-            .writer
-            .add_schema(M::SCHEMA_NAME, "ros2msg", M::SCHEMA.as_bytes())?;
-        let id = self
-            .writer
-            .add_channel(schema, &topic_of::<M>(), "cdr", &BTreeMap::new())?;
+        let spec = ChannelSpec::of::<M>();
+        let schema = self.writer.add_schema(
+            spec.schema_name,
+            spec.schema_encoding,
+            spec.schema.as_bytes(),
+        )?;
+        let id = self.writer.add_channel(
+            schema,
+            &spec.topic,
+            spec.message_encoding,
+            &BTreeMap::new(),
+        )?;
         Ok(Channel {
             id,
             next_seq: None,
@@ -197,10 +197,8 @@ impl<D: Durable> Recording<D> {
             ch.gaps += msg.seq() - next;
         }
         ch.next_seq = Some(msg.seq() + 1);
-        self.buf.clear();
-        self.buf.extend_from_slice(&CDR_HEADER);
-        self.buf.extend_from_slice(msg.as_bytes());
-        let t = (msg.t_publish_ns() as i64 + self.wall_offset_ns).max(0) as u64;
+        encode_cdr(msg, &mut self.buf);
+        let t = log_time_ns(msg, self.wall_offset_ns);
         self.writer.write_to_known_channel(
             &mcap::records::MessageHeader {
                 channel_id: ch.id,

@@ -22,6 +22,8 @@ mod controller_to_acquisition;
 mod estimator_to_controller;
 mod every_process_to_launcher;
 
+pub mod channel;
+
 pub use acquisition_link::{Link, link_flags};
 pub use acquisition_to_all::{Sample, sample_flags};
 pub use controller_to_acquisition::{Command, Mode, command_flags};
