@@ -56,7 +56,7 @@ pub const POLLED_BUFFER: usize = 2048;
 /// Publishers per topic: every process publishes status; a restarted process needs a free slot
 /// while its dead predecessor is cleaned up.
 pub const MAX_PUBLISHERS: usize = 8;
-/// Subscribers per topic: the processes, the launcher and test probes.
+/// Subscribers per topic: the processes, the launcher, the live view and test probes.
 pub const MAX_SUBSCRIBERS: usize = 8;
 
 /// The iceoryx2 file prefix of a namespace.
@@ -218,6 +218,13 @@ impl Ipc {
         self.publisher()
     }
 
+    /// Removes what the namespace's dead nodes left (their ports, shared memory and files); a
+    /// node that cannot be cleaned now is skipped. For a supervisor whose optional child died:
+    /// no other process may ever open a service again to clean it up.
+    pub fn cleanup_dead_nodes(&self) {
+        let _ = self.node.try_cleanup_dead_nodes();
+    }
+
     /// The unique ids of the live publishers of `M` (dead nodes are cleaned up first). Not for
     /// the hot path: it opens the service and allocates.
     pub fn publisher_ids<M: Topic>(&self) -> Result<Vec<u128>, IpcError> {
@@ -256,10 +263,21 @@ impl Ipc {
     /// A subscriber of `M` that is drained on a timer and never woken (the recorder, the
     /// launcher): it adds no wake-ups to the 100 Hz path.
     pub fn polled_subscriber<M: Topic>(&self) -> Result<Sub<M>, IpcError> {
+        self.polled_subscriber_with_buffer(POLLED_BUFFER)
+    }
+
+    /// Like [`Self::polled_subscriber`] with room for only `buffer` messages (at most
+    /// [`POLLED_BUFFER`]), for a watcher that may lose messages but must hold little (the live
+    /// view). When the queue is full the publisher overwrites its oldest message (safe overflow):
+    /// it never waits.
+    pub fn polled_subscriber_with_buffer<M: Topic>(
+        &self,
+        buffer: usize,
+    ) -> Result<Sub<M>, IpcError> {
         let port = self
             .pubsub::<M>()?
             .subscriber_builder()
-            .buffer_size(POLLED_BUFFER)
+            .buffer_size(buffer.min(POLLED_BUFFER))
             .create()
             .map_err(err("create subscriber"))?;
         Ok(Sub {

@@ -10,8 +10,8 @@ use tracing::Level;
 use tracing::span::EnteredSpan;
 
 /// Initialises logging at `level` (`error`, `warn`, `info`, `debug`, `trace`). Keep the returned
-/// guard alive for the whole process: every line is tagged with `process` (acquisition, estimator, controller, recorder or
-/// launcher) through it.
+/// guard alive for the whole process: every line is tagged with `process` (acquisition, estimator, controller, recorder,
+/// liveview or launcher) through it.
 pub fn init(level: &str, process: &'static str) -> Result<EnteredSpan, String> {
     let level: Level = level
         .parse()
@@ -28,6 +28,7 @@ pub fn init(level: &str, process: &'static str) -> Result<EnteredSpan, String> {
         "estimator" => tracing::info_span!("estimator"),
         "controller" => tracing::info_span!("controller"),
         "recorder" => tracing::info_span!("recorder"),
+        "liveview" => tracing::info_span!("liveview"),
         _ => tracing::info_span!("launcher"),
     };
     Ok(span.entered())

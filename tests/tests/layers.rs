@@ -26,6 +26,7 @@ const PROCESSES: &[&str] = &[
     "fes-controller",
     "fes-recorder",
     "fes-launch",
+    "fes-liveview",
 ];
 
 /// The pure cores.

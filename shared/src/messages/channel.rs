@@ -71,10 +71,23 @@ pub fn log_time_ns<M: Message>(msg: &M, wall_offset_ns: i64) -> u64 {
     (msg.t_publish_ns() as i64 + wall_offset_ns).max(0) as u64
 }
 
+/// A payload as a [`TopicVisitor`] sees it: a [`Message`], and with the `ipc` feature (which
+/// `fes-runtime` turns on) also iceoryx2's `ZeroCopySend`, so that a visitor in a process can
+/// open its ports; without it, a tool that only reads or writes files visits the same list.
+#[cfg(feature = "ipc")]
+pub trait Carried: Message + iceoryx2::prelude::ZeroCopySend {}
+#[cfg(feature = "ipc")]
+impl<M: Message + iceoryx2::prelude::ZeroCopySend> Carried for M {}
+/// A payload as a [`TopicVisitor`] sees it (see the `ipc` feature's version).
+#[cfg(not(feature = "ipc"))]
+pub trait Carried: Message {}
+#[cfg(not(feature = "ipc"))]
+impl<M: Message> Carried for M {}
+
 /// Something done once per payload type that leaves the pipeline (see [`visit_every_topic`]).
 pub trait TopicVisitor {
     type Error;
-    fn visit<M: Message>(&mut self) -> Result<(), Self::Error>;
+    fn visit<M: Carried>(&mut self) -> Result<(), Self::Error>;
 }
 
 /// Calls `v` for every topic a session records and the live view serves, in a fixed order. A
@@ -116,7 +129,7 @@ mod tests {
         struct Specs(Vec<ChannelSpec>);
         impl TopicVisitor for Specs {
             type Error = ();
-            fn visit<M: Message>(&mut self) -> Result<(), ()> {
+            fn visit<M: Carried>(&mut self) -> Result<(), ()> {
                 self.0.push(ChannelSpec::of::<M>());
                 Ok(())
             }
