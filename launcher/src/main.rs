@@ -2,7 +2,8 @@
 //!
 //! Starts recorder, estimator, controller and acquisition in that order, each once the previous
 //! one reports ready; runs for `--duration` or until SIGINT/SIGTERM; stops acquisition first
-//! (stimulation off), then the rest; prints one summary.
+//! (stimulation off), then the rest; prints one summary. With `--live`, also the live view, which
+//! is not essential: the session goes on without it.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,6 +11,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 mod board;
+mod live_view;
 mod parent_death;
 mod result;
 mod session;
@@ -49,6 +51,11 @@ pub struct Args {
     /// With --board qemu: the firmware ELF (launch.sh passes the release build in firmware/target).
     #[arg(long)]
     pub firmware: Option<PathBuf>,
+    /// Serve the session live to Foxglove (fes-live) on ADDR [default: 127.0.0.1:8765, this PC
+    /// only]; 0.0.0.0:8765 lets other PCs watch. Unauthenticated and read-only. Not essential:
+    /// if it dies, the session goes on.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = live_view::DEFAULT_ADDR)]
+    pub live: Option<std::net::SocketAddr>,
 }
 
 fn main() -> ExitCode {

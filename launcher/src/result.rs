@@ -10,7 +10,9 @@
 //!                    "exit_code": 0, "signal": null, "killed": false, "clean": true,
 //!                    "exited_after_s": 20.003, "final_status": { "ticks": 1996, ... } }, … ],
 //!   "board": { "name": "board (fes-board-sim)", "event_log": "….board.jsonl", "clean": true },
-//!   "link": { "readings": 2007, "lost": 9, … } }
+//!   "link": { "readings": 2007, "lost": 9, … },
+//!   "live_view": { "url": "ws://127.0.0.1:8765", "pid": 29008, "exit": "stopped (exit status: 0)",
+//!                  "exit_code": 0, "signal": null, "died_during_session": false } }
 //! ```
 
 use std::os::unix::process::ExitStatusExt;
@@ -36,6 +38,19 @@ pub struct SessionResult {
     pub board: Option<BoardResult>,
     pub link: Option<LinkResult>,
     pub calibration: Option<CalibrationResult>,
+    /// With `--live` only; how it ended does not change `result`.
+    pub live_view: Option<LiveViewResult>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct LiveViewResult {
+    pub url: String,
+    pub pid: u32,
+    pub exit: String,
+    pub exit_code: Option<i32>,
+    pub signal: Option<i32>,
+    /// It ended before the launcher stopped it (the session went on).
+    pub died_during_session: bool,
 }
 
 /// The estimator's calibration (eq. 1's parameters), when it finished.
@@ -138,6 +153,14 @@ impl SessionResult {
                     spearman_r: c.spearman_r,
                     n_points: c.n_points,
                 }
+            }),
+            live_view: s.live.as_ref().map(|l| LiveViewResult {
+                url: l.url.clone(),
+                pid: l.pid,
+                exit: l.exit.clone(),
+                exit_code: l.exit_status.and_then(|st| st.code()),
+                signal: l.exit_status.and_then(|st| st.signal()),
+                died_during_session: l.died_during_session,
             }),
         }
     }

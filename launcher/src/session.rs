@@ -15,6 +15,7 @@ use fes_shared::messages::{Calibration, Link, Process, Status, status_flags};
 
 use crate::Args;
 use crate::board::{Board, BoardSpec};
+use crate::live_view::LiveView;
 use crate::summary::{Ended, Summary};
 use crate::supervisor::{Managed, READY_TIMEOUT, binary};
 
@@ -265,6 +266,25 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         recording.display()
     );
 
+    // The live view first, so it sees the first sample; if it cannot start, the session goes
+    // on without it.
+    let mut live = args
+        .live
+        .and_then(|addr| match LiveView::start(&bins, addr, &common) {
+            Ok(l) => {
+                info!(
+                    "live view started (pid {}): open Foxglove and connect to {}",
+                    l.pid(),
+                    l.url()
+                );
+                Some(l)
+            }
+            Err(e) => {
+                warn!("no live view: {e:#}");
+                None
+            }
+        });
+
     // Newest first: if any path drops this early, Vec drops front to back, so acquisition is
     // still stopped before the others.
     let mut children: Vec<Managed> = Vec::new();
@@ -325,6 +345,13 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
             failure = Some(format!("{} exited unexpectedly ({})", c.0.name(), c.1));
             break;
         }
+        if let Some(l) = &mut live
+            && l.poll()
+        {
+            // A killed live view leaves its iceoryx2 node behind, and nobody else would clean
+            // it up before the session ends.
+            ipc.cleanup_dead_nodes();
+        }
         if let Some(st) = board.as_mut().and_then(Board::poll) {
             failure = Some(format!("the board exited unexpectedly ({st})"));
             break;
@@ -353,6 +380,9 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         }
     }
     monitor.drain();
+    if let Some(l) = &mut live {
+        l.stop();
+    }
     // The board last, after the recorder: a real board is never stopped by the PC.
     if let Some(b) = &mut board {
         let st = b.stop();
@@ -377,7 +407,8 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         &monitor,
         &children,
     )
-    .with_board(board.as_ref());
+    .with_board(board.as_ref())
+    .with_live(live.as_ref());
     drop(monitor);
     drop(ipc);
     remove_namespace_leftovers(&ns);

@@ -10,6 +10,7 @@ use fes_shared::config::{Config, TICK_S};
 use fes_shared::messages::{Calibration, Link, Process, Status, link_flags, status_flags};
 
 use crate::board::Board;
+use crate::live_view::LiveView;
 use crate::session::{Monitor, size_mib};
 use crate::supervisor::Managed;
 
@@ -78,6 +79,21 @@ pub struct Summary {
     pub board: Option<(String, PathBuf, bool)>,
     pub link: Option<Link>,
     pub failure: Option<String>,
+    /// With `--live`: the live view's URL, PID and how it ended (it is not essential: it does
+    /// not count in [`Summary::ok`]).
+    pub live: Option<LiveEnd>,
+}
+
+/// How the live view of a session ended.
+#[derive(Debug, Clone)]
+pub struct LiveEnd {
+    pub url: String,
+    pub pid: u32,
+    /// As people read it: "stopped (exit status: 0)", "died after 3.2 s (signal: 9 ...)".
+    pub exit: String,
+    pub exit_status: Option<ExitStatus>,
+    /// It ended before the launcher stopped it.
+    pub died_during_session: bool,
 }
 
 impl Summary {
@@ -100,7 +116,20 @@ impl Summary {
             board: None,
             link: monitor.link,
             failure: ended.failure.map(str::to_owned),
+            live: None,
         }
+    }
+
+    /// The session had a live view (`--live`).
+    pub fn with_live(mut self, live: Option<&LiveView>) -> Self {
+        self.live = live.map(|l| LiveEnd {
+            url: l.url(),
+            pid: l.pid(),
+            exit: l.describe(),
+            exit_status: l.exit,
+            died_during_session: l.died_after.is_some(),
+        });
+        self
     }
 
     /// The session ran on `board` (`--board`): its log and how it stopped.
@@ -266,6 +295,9 @@ impl Summary {
             .map(|e| format!("{} {}", e.process.name(), e.exit))
             .collect();
         let _ = writeln!(s, "processes        {}", exits.join(", "));
+        if let Some(l) = &self.live {
+            let _ = writeln!(s, "live view        {} (pid {}, {})", l.url, l.pid, l.exit);
+        }
         if let Some(f) = &self.failure {
             let _ = writeln!(s, "FAILED           {f}");
         }
