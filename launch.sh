@@ -3,6 +3,7 @@
 # then hands over to fes-launch (which starts, supervises and stops every process).
 # Usage: ./launch.sh [--duration SECONDS] [--config FILE] [--out DIR] [--namespace NS] ...
 #        ./launch.sh --board sim|qemu ...   (the pipeline over the serial link, see docs/board.md)
+#        ./launch.sh --live [ADDR] ...      (also serve it to Foxglove, ws://127.0.0.1:8765; README)
 #        ./launch.sh --help
 # Paths given on the command line are relative to the current directory; without --config the
 # repository's config/default.toml is used, and recordings go to ./recordings.
