@@ -126,10 +126,14 @@ fn a_lockstep_replay_reproduces_the_recorded_estimates_bit_for_bit() {
         replay.stderr
     );
     let replayed = SessionLog::read(&replay.recording()).unwrap();
+    // On a failure, what the recorder counted as missing upstream tells a queue that overflowed
+    // (the recorder starved while the lock-step pipeline ran flat out) from a replay cut short.
     assert_eq!(
         replayed.samples.len(),
         rec.samples.len(),
-        "every sample replayed"
+        "every sample replayed; the recorder's metadata: {:?}\nreplay's log:\n{}",
+        replayed.metadata.get("recorder"),
+        replay.stderr
     );
     assert_eq!(
         replayed.metadata["session"]["device_source"], source,
