@@ -16,7 +16,7 @@ use fes_runtime::clock::{monotonic_ns, sleep_until};
 use fes_runtime::ipc::{Ipc, Pub, Sub};
 use fes_runtime::latency::{Hop, Latency};
 use fes_shared::config::{Config, ReplayPace};
-use fes_shared::messages::{Command, Process, Sample, sample_flags};
+use fes_shared::messages::{Command, Process, Sample, Status, sample_flags};
 
 use crate::tick_loop::wait_for;
 use fes_runtime::rt::RtReport;
@@ -27,6 +27,11 @@ use fes_runtime::status::{Counters, StatusReporter};
 const LOCKSTEP_TIMEOUT: Duration = Duration::from_secs(2);
 /// Delay before the first sample, as in the live loop (every peer is listening by then).
 const START_DELAY_NS: u64 = 20_000_000;
+/// In lock step, how far the replay may run ahead of what the recorder has recorded (samples):
+/// half its queue, so a recorder held up (a slow disk's sync, a machine's stall) loses nothing.
+const RECORDER_LEAD: usize = fes_runtime::ipc::POLLED_BUFFER / 2;
+/// In lock step, how long the replay waits for the recorder before it gives up.
+const RECORDER_TIMEOUT: Duration = Duration::from_secs(30);
 
 /// Warns when what the estimator's output depends on differs from the recording's: the
 /// estimates will then not be the recorded ones.
@@ -114,6 +119,76 @@ impl Pace {
     }
 }
 
+/// Lock step's back-pressure. The pipeline answers a sample in well under a millisecond, so a
+/// lock-step replay runs thousands of samples a second; the recorder drains its queues on a
+/// timer and syncs its file on the same thread, and a queue overflows (safe overflow drops the
+/// oldest: the replay's recording would miss samples) if it is held up for a fraction of a
+/// second. Nothing is stimulated in a replay, so here, unlike live, the source waits: it
+/// publishes sample `i` only once the recorder reports (its status after every poll) that it
+/// has recorded sample `i - RECORDER_LEAD`.
+struct RecorderGate {
+    statuses: Sub<Status>,
+    /// `t_sample_ns` of the last sample the recorder reported recorded; `None` until heard.
+    recorded_ns: Option<u64>,
+    /// This run's `t_sample_ns` of the last `RECORDER_LEAD` samples, by `i % RECORDER_LEAD`.
+    published: Vec<u64>,
+}
+
+impl RecorderGate {
+    fn open(ipc: &Ipc) -> anyhow::Result<Self> {
+        Ok(Self {
+            statuses: ipc.polled_subscriber_with_buffer::<Status>(64)?,
+            recorded_ns: None,
+            published: vec![0; RECORDER_LEAD],
+        })
+    }
+
+    fn hear(&mut self) -> anyhow::Result<()> {
+        while let Some(st) = self.statuses.try_recv()? {
+            if st.process == Process::Recorder as u32 {
+                self.recorded_ns = Some(self.recorded_ns.unwrap_or(0).max(st.t_sample_ns));
+            }
+        }
+        Ok(())
+    }
+
+    /// Returns once sample `i` may go out: the recorder has been heard from and has recorded
+    /// sample `i - RECORDER_LEAD`. Fails after `RECORDER_TIMEOUT` without that.
+    fn wait(&mut self, i: usize, shutdown: &Shutdown) -> anyhow::Result<()> {
+        let needed = (i >= RECORDER_LEAD).then(|| self.published[i % RECORDER_LEAD]);
+        let until = monotonic_ns() + RECORDER_TIMEOUT.as_nanos() as u64;
+        loop {
+            self.hear()?;
+            let ok = match (self.recorded_ns, needed) {
+                (None, _) => false,
+                (Some(_), None) => true,
+                (Some(got), Some(need)) => got >= need,
+            };
+            if ok || shutdown.requested() {
+                return Ok(());
+            }
+            if monotonic_ns() > until {
+                match needed {
+                    None => anyhow::bail!(
+                        "no status from the recorder within {} s: a lock-step replay waits for the recorder to keep up (start it with ./launch.sh)",
+                        RECORDER_TIMEOUT.as_secs()
+                    ),
+                    Some(_) => anyhow::bail!(
+                        "the recorder has not recorded replayed sample {} within {} s",
+                        i - RECORDER_LEAD,
+                        RECORDER_TIMEOUT.as_secs()
+                    ),
+                }
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    fn published(&mut self, i: usize, t_sample_ns: u64) {
+        self.published[i % RECORDER_LEAD] = t_sample_ns;
+    }
+}
+
 /// The recording's final sample (its proof that stimulation went off) closes the replay's
 /// recording too, so both have the same samples; nothing waits for an answer to it.
 fn publish_final(log: &SessionLog, samples: &Pub<Sample>) -> anyhow::Result<()> {
@@ -153,6 +228,11 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
     let mut latency = Latency::new();
     let mut counters = Counters::default();
+    let mut gate = if cfg.device.lockstep_replay() {
+        Some(RecorderGate::open(&ipc)?)
+    } else {
+        None
+    };
     status.ready(&counters, &latency)?;
     info!(
         "replaying {} samples of {} ({} pace)",
@@ -182,7 +262,16 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         if shutdown.requested() {
             break;
         }
+        if let Some(gate) = &mut gate {
+            gate.wait(i, shutdown)?;
+            if shutdown.requested() {
+                break;
+            }
+        }
         let wake = pace.publish(i as u64, recorded, &samples, &mut latency)?;
+        if let Some(gate) = &mut gate {
+            gate.published(i, wake);
+        }
         let arrived = pace.wait_command(i as u64, recorded.seq, wake, &commands, shutdown)?;
         let missed = arrived.is_none_or(|t| !pace.lockstep && t > pace.scheduled(i as u64 + 1));
         counters.deadline_misses += u64::from(missed);

@@ -57,6 +57,8 @@ struct Topics {
     hops: HopHistograms,
     last_calibration: Option<Calibration>,
     last_link: Option<Link>,
+    /// `seq` and `t_sample_ns` of the last sample written: the recorder's progress in its status.
+    last_sample: (u64, u64),
 }
 
 impl Topics {
@@ -64,7 +66,11 @@ impl Topics {
         let hops = &mut self.hops;
         let last = &mut self.last_calibration;
         let last_link = &mut self.last_link;
-        Ok(self.sample.drain(rec, |m| hops.sample(m))?
+        let progress = &mut self.last_sample;
+        Ok(self.sample.drain(rec, |m| {
+            hops.sample(m);
+            *progress = (m.seq, m.t_sample_ns);
+        })?
             + self.estimate.drain(rec, |m| hops.estimate(m))?
             + self.command.drain(rec, |m| hops.command(m))?
             + self.calibration.drain(rec, |m| *last = Some(*m))?
@@ -199,9 +205,15 @@ pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> a
         hops: HopHistograms::default(),
         last_calibration: None,
         last_link: None,
+        last_sample: (0, 0),
     };
     rec.flush()?;
     let mut status = StatusReporter::new(&ipc, Process::Recorder, rt)?;
+    if cfg.device.lockstep_replay() {
+        // A lock-step replay publishes only as far ahead of what is recorded as the queue holds
+        // (acquisition's replay waits on this status): report after every poll.
+        status = status.with_period(0);
+    }
     let mut latency = Latency::new();
     let mut counters = Counters::default();
     status.ready(&counters, &latency)?;
@@ -223,6 +235,7 @@ pub fn run(cfg: &Config, output: &Path, rt: &RtReport, shutdown: &Shutdown) -> a
         }
         latency.record(Hop::Compute, monotonic_ns() - woke);
         counters.dropped = topics.gaps();
+        (counters.seq, counters.t_sample_ns) = topics.last_sample;
         if counters.dropped > last_gaps {
             warn!("{} messages missing upstream so far", counters.dropped);
             last_gaps = counters.dropped;

@@ -29,6 +29,7 @@ pub struct StatusReporter {
     process: Process,
     start_ns: u64,
     next_ns: u64,
+    period_ns: u64,
     rt_flags: u32,
 }
 
@@ -47,8 +48,17 @@ impl StatusReporter {
             process,
             start_ns: now,
             next_ns: now,
+            period_ns: STATUS_PERIOD_NS,
             rt_flags,
         })
+    }
+
+    /// Publishes at most every `period_ns` instead of every second; 0 publishes at every
+    /// [`Self::tick`]. For a process whose progress another one waits on (the recorder in a
+    /// lock-step replay).
+    pub fn with_period(mut self, period_ns: u64) -> Self {
+        self.period_ns = period_ns;
+        self
     }
 
     fn publish(
@@ -80,16 +90,17 @@ impl StatusReporter {
     /// Announces that the process's ports are open.
     pub fn ready(&mut self, c: &Counters, latency: &Latency) -> Result<(), IpcError> {
         let now = monotonic_ns();
-        self.next_ns = now + STATUS_PERIOD_NS;
+        self.next_ns = now + self.period_ns;
         self.publish(now, c, latency, status_flags::READY)
     }
 
-    /// Publishes if a second has passed since the last status; cheap to call every tick.
+    /// Publishes if a period (a second unless [`Self::with_period`]) has passed since the last
+    /// status; cheap to call every tick.
     pub fn tick(&mut self, now: u64, c: &Counters, latency: &Latency) -> Result<(), IpcError> {
         if now < self.next_ns {
             return Ok(());
         }
-        self.next_ns = now + STATUS_PERIOD_NS;
+        self.next_ns = now + self.period_ns;
         self.publish(now, c, latency, status_flags::READY)
     }
 

@@ -1,9 +1,10 @@
 //! Replay determinism: a session is recorded, its samples are replayed in lock step through the
 //! live pipeline, and the replay's estimates and calibration are the recorded ones, bit for bit.
-//! A replay with another seed must differ, so the comparison is shown able to fail.
+//! A replay with another seed must differ, so the comparison is shown able to fail. The replay's
+//! recorder is held up mid-replay, and the replay still records every sample.
 
 use std::process::Command;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use fes_recording::reading::SessionLog;
 use fes_shared::messages::estimate_flags;
@@ -22,6 +23,45 @@ fn compare(a: &std::path::Path, b: &std::path::Path) -> (bool, String) {
         out.status.success(),
         String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
     )
+}
+
+/// Stops the session's recorder (SIGSTOP) for `hold` once acquisition has replayed for a moment,
+/// then lets it go on; checks the replay was still running when it did.
+fn hold_up_the_recorder(launch: &Launch, hold: Duration) {
+    let start = Instant::now();
+    while launch.child_pid("fes-acquisition").is_none() {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the launcher started no acquisition"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let recorder = launch.child_pid("fes-recorder").expect("the recorder runs");
+    let stopped = Stopped::new(recorder);
+    std::thread::sleep(hold);
+    assert!(
+        launch.child_pid("fes-acquisition").is_some(),
+        "the replay ended while its recorder was stopped"
+    );
+    drop(stopped);
+}
+
+/// A process stopped by SIGSTOP until dropped (also when the test fails), then SIGCONT.
+struct Stopped(rustix::process::Pid);
+
+impl Stopped {
+    fn new(pid: u32) -> Self {
+        let pid = rustix::process::Pid::from_raw(pid as i32).expect("a PID");
+        rustix::process::kill_process(pid, rustix::process::Signal::STOP).expect("SIGSTOP");
+        Self(pid)
+    }
+}
+
+impl Drop for Stopped {
+    fn drop(&mut self) {
+        let _ = rustix::process::kill_process(self.0, rustix::process::Signal::CONT);
+    }
 }
 
 #[test]
@@ -112,13 +152,17 @@ fn a_lockstep_replay_reproduces_the_recorded_estimates_bit_for_bit() {
         assert!(summary.contains(line), "summary lacks '{line}':\n{summary}");
     }
 
+    // The replay's recorder is held up for 4 s mid-replay (as by a slow disk's sync): in lock
+    // step the pipeline runs thousands of samples a second, far more than the recorder's queue
+    // holds in that time, so the replay must wait for the recorder, and nothing is lost.
     let source = format!("replay:{}", original.display());
     let replay = Launch::start_with(
         &ns,
         &config,
         &["--source", &source, "--replay-pace", "lockstep"],
-    )
-    .wait(Duration::from_secs(120));
+    );
+    hold_up_the_recorder(&replay, Duration::from_secs(4));
+    let replay = replay.wait(Duration::from_secs(120));
     assert!(replay.status.success(), "replay failed:\n{}", replay.stderr);
     assert!(
         replay.stderr.contains("replay finished"),

@@ -125,6 +125,12 @@ impl Device {
         }
     }
 
+    /// A replay in lock step: the pipeline runs as fast as it answers, so the replay waits for
+    /// the recorder to keep up (it would otherwise lose what its queue cannot hold).
+    pub fn lockstep_replay(&self) -> bool {
+        self.replay_file().is_some() && self.replay_pace == ReplayPace::Lockstep
+    }
+
     /// Wall-clock length of one tick (ns).
     pub fn wall_tick_ns(&self) -> u64 {
         (TICK_NS as f64 / self.time_scale).round() as u64
