@@ -20,10 +20,12 @@ mod tick_loop;
 /// The only process that drives the stimulator and the motor. Publishes Sample k at every tick,
 /// applies Command k through the safety interlock, and stops stimulation on any fault.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(version = fes_about::VERSION)]
 struct Args {
     #[command(flatten)]
     common: CommonArgs,
+    #[command(flatten)]
+    docs: fes_about::Docs,
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -40,5 +42,9 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_runtime::cli::exit_code("fes-acquisition", run(Args::parse()))
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    fes_runtime::cli::exit_code("fes-acquisition", run(args))
 }

@@ -31,7 +31,7 @@ use fes_board_sim::pty;
 /// virtual subject, with the board's default limits (watchdog 30 ms). Time runs at 1x only.
 /// SIGTERM or SIGINT stops it: pulse width 0, a `shutdown` line in the event log.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(version = fes_about::VERSION)]
 struct Args {
     /// Session config whose `[subject]` parameters the virtual subject uses (defaults if absent).
     #[arg(long)]
@@ -57,6 +57,8 @@ struct Args {
     /// Send nothing after this many seconds of board time (the board keeps running).
     #[arg(long)]
     silent_after: Option<f64>,
+    #[command(flatten)]
+    docs: fes_about::Docs,
 }
 
 fn probability(s: &str) -> Result<f64, String> {
@@ -227,7 +229,11 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Args::parse()) {
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    match run(args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("fes-board-sim: {e:#}");

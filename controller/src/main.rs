@@ -14,10 +14,12 @@ mod live;
 /// Stimulation protocol and control: publishes Command k for every Sample k, as soon as
 /// Estimate k arrives.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(version = fes_about::VERSION)]
 struct Args {
     #[command(flatten)]
     common: CommonArgs,
+    #[command(flatten)]
+    docs: fes_about::Docs,
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
@@ -29,5 +31,9 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_runtime::cli::exit_code("fes-controller", run(Args::parse()))
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    fes_runtime::cli::exit_code("fes-controller", run(args))
 }

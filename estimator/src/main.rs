@@ -12,10 +12,12 @@ mod live;
 
 /// Calibration and estimation of the FES torque (eq. 1 and the particle filter of eqs. 3-11).
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(version = fes_about::VERSION, args_conflicts_with_subcommands = true)]
 struct Args {
     #[command(subcommand)]
-    command: Cmd,
+    command: Option<Cmd>,
+    #[command(flatten)]
+    docs: fes_about::Docs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -28,8 +30,8 @@ enum Cmd {
     },
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
-    match args.command {
+fn run(command: Cmd) -> anyhow::Result<()> {
+    match command {
         Cmd::Live { common } => {
             let started = fes_runtime::startup::start(&common, Process::Estimator)?;
             // The fitter thread starts before real-time setup so that it keeps normal scheduling
@@ -42,5 +44,12 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_runtime::cli::exit_code("fes-estimator", run(Args::parse()))
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    let Some(command) = args.command else {
+        return fes_about::missing_subcommand::<Args>();
+    };
+    fes_runtime::cli::exit_code("fes-estimator", run(command))
 }

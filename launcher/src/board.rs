@@ -18,7 +18,7 @@ use fes_runtime::shutdown::SUPERVISOR_ENV;
 /// How long a board may take to offer its pty (QEMU loads the firmware first).
 const PTY_TIMEOUT: Duration = Duration::from_secs(10);
 /// How long a board may take to stop after SIGTERM before it is killed.
-const STOP_TIMEOUT: Duration = Duration::from_secs(5);
+pub const STOP_TIMEOUT: Duration = Duration::from_secs(5);
 
 /// Which board `--board` asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

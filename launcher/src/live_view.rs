@@ -20,7 +20,7 @@ use crate::supervisor::stop_child;
 /// Where `--live` without an address serves: this PC only.
 pub const DEFAULT_ADDR: &str = "127.0.0.1:8765";
 /// How long the live view may take to stop after SIGTERM before it is killed.
-const STOP_TIMEOUT: Duration = Duration::from_secs(3);
+pub const STOP_TIMEOUT: Duration = Duration::from_secs(3);
 
 /// The running (or ended) live view.
 #[derive(Debug)]

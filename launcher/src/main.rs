@@ -14,13 +14,22 @@ mod board;
 mod live_view;
 mod parent_death;
 mod result;
+mod service_manager;
 mod session;
 mod summary;
 mod supervisor;
 
+/// Exit statuses, as a script that runs sessions needs them.
+const EXIT_STATUS: &str = "\
+Exit status:
+  0  the session ran to its end and every process stopped cleanly
+  1  the session ran and failed (a process died or stopped unclean, the board stopped);
+     its recording, summary and <session>.json are written
+  2  no session: bad arguments or config, namespace in use, a process that did not start";
+
 /// Run one FES session: every process of the pipeline, supervised, recorded, summarised.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(version = fes_about::VERSION, after_help = EXIT_STATUS)]
 pub struct Args {
     #[command(flatten)]
     pub common: fes_runtime::cli::CommonArgs,
@@ -56,16 +65,46 @@ pub struct Args {
     /// if it dies, the session goes on.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = live_view::DEFAULT_ADDR)]
     pub live: Option<std::net::SocketAddr>,
+    /// Print the effective config (the file, FES_CONFIG or --config, with the command line's
+    /// overrides applied, validated) as TOML on stdout and exit.
+    #[arg(long)]
+    pub print_config: bool,
+    #[command(flatten)]
+    pub docs: fes_about::Docs,
+}
+
+/// Exit status 2: the session never ran.
+const DID_NOT_START: u8 = 2;
+
+/// `--print-config`: the config every process of the session would run with.
+fn print_config(args: &Args) -> ExitCode {
+    match args.common.load() {
+        Ok(cfg) => {
+            print!("{}", cfg.to_toml());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("fes-launch: error: {e}");
+            ExitCode::from(DID_NOT_START)
+        }
+    }
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    if args.print_config {
+        return print_config(&args);
+    }
     match session::run(&args) {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::FAILURE,
+        Ok(session::Outcome::Ok) => ExitCode::SUCCESS,
+        Ok(session::Outcome::Failed) => ExitCode::FAILURE,
+        Ok(session::Outcome::DidNotStart) => ExitCode::from(DID_NOT_START),
         Err(e) => {
             eprintln!("fes-launch: error: {e:#}");
-            ExitCode::FAILURE
+            ExitCode::from(DID_NOT_START)
         }
     }
 }

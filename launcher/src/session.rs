@@ -27,7 +27,7 @@ const START_ORDER: [Process; 4] = [
     Process::Acquisition,
 ];
 /// Stop order: acquisition first, so stimulation is off before anything else stops.
-const STOP_ORDER: [Process; 4] = [
+pub const STOP_ORDER: [Process; 4] = [
     Process::Acquisition,
     Process::Controller,
     Process::Estimator,
@@ -209,14 +209,25 @@ fn progress(monitor: &Monitor, elapsed: Duration) {
 }
 
 /// Runs a whole session; Ok(true) if every process started, ran and stopped cleanly.
-pub fn run(args: &Args) -> anyhow::Result<bool> {
+/// How a session ended, for the exit status (`fes-launch --help` documents it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outcome {
+    /// It ran to its end and every process stopped cleanly.
+    Ok,
+    /// It ran, and something failed: a process died or exited unclean, the board stopped.
+    Failed,
+    /// It never ran: a process did not start or did not report ready.
+    DidNotStart,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let cfg = args.common.load()?;
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {
         bail!("--duration must be a positive number of seconds, got {d}");
     }
-    let _log = fes_runtime::logging::init(&args.common.log_level, "launcher")
+    let _log = fes_runtime::logging::init(args.common.log_level.as_deref(), "launcher")
         .map_err(anyhow::Error::msg)?;
     let shutdown = Shutdown::install().context("install signal handlers")?;
     let ns = cfg.session.namespace.clone();
@@ -244,8 +255,6 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         args.common.config.display().to_string(),
         "--namespace".into(),
         ns.clone(),
-        "--log-level".into(),
-        args.common.log_level.clone(),
         "--source".into(),
         if board.is_some() {
             "serial".to_string()
@@ -255,6 +264,10 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     ];
     if let Some(b) = &board {
         common.extend(["--serial-path".into(), b.pty.clone()]);
+    }
+    // Without --log-level every process reads the RUST_LOG it inherits, as the launcher did.
+    if let Some(level) = &args.common.log_level {
+        common.extend(["--log-level".into(), level.clone()]);
     }
     if let Some(pace) = args.common.replay_pace {
         common.extend(["--replay-pace".into(), format!("{pace:?}").to_lowercase()]);
@@ -289,6 +302,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     // still stopped before the others.
     let mut children: Vec<Managed> = Vec::new();
     let mut failure: Option<String> = None;
+    let mut started_all = true;
     for p in START_ORDER {
         let mut argv = common.clone();
         match p {
@@ -305,6 +319,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
         children.insert(0, child);
         if let Err(e) = ready {
             failure = Some(format!("start-up failed: {e:#}"));
+            started_all = false;
             break;
         }
     }
@@ -312,6 +327,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     let start = Instant::now();
     let mut next_progress = start + PROGRESS_PERIOD;
     if failure.is_none() {
+        crate::service_manager::ready(&session_id);
         info!(
             "all processes ready; running {}",
             match args.duration {
@@ -366,6 +382,7 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     if let Some(f) = &failure {
         error!("{f}");
     }
+    crate::service_manager::stopping();
     for p in STOP_ORDER {
         if let Some(child) = children.iter_mut().find(|c| c.process == p) {
             let st = child.stop(|| monitor.drain());
@@ -427,7 +444,13 @@ pub fn run(args: &Args) -> anyhow::Result<bool> {
     if let Err(e) = written {
         warn!("could not write {}: {e:#}", result_path.display());
     }
-    Ok(summary.ok())
+    Ok(if !started_all {
+        Outcome::DidNotStart
+    } else if summary.ok() {
+        Outcome::Ok
+    } else {
+        Outcome::Failed
+    })
 }
 
 /// Starts the board `--board` asks for, if any.

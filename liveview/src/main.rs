@@ -21,10 +21,12 @@ pub const DEFAULT_LISTEN: &str = "127.0.0.1:8765";
 /// Live view of a session in Foxglove: every topic, read-only, over the Foxglove WebSocket
 /// protocol. The stream is unauthenticated: anyone who can reach the address can watch.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(name = "fes-live", version = fes_about::VERSION)]
 struct Args {
     #[command(flatten)]
     common: CommonArgs,
+    #[command(flatten)]
+    docs: fes_about::Docs,
     /// Address and port to serve on; 0.0.0.0:8765 lets other PCs of the network watch.
     #[arg(long, default_value = DEFAULT_LISTEN)]
     listen: SocketAddr,
@@ -34,7 +36,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     // Before any thread exists, so that none inherits a real-time policy.
     let left_realtime = scheduling::leave_realtime()?;
     let cfg = args.common.load()?;
-    let _log = fes_runtime::logging::init(&args.common.log_level, "liveview")
+    let _log = fes_runtime::logging::init(args.common.log_level.as_deref(), "liveview")
         .map_err(anyhow::Error::msg)?;
     if left_realtime {
         warn!("started under a real-time policy; switched to SCHED_OTHER");
@@ -78,5 +80,9 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_runtime::cli::exit_code("fes-live", run(Args::parse()))
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    fes_runtime::cli::exit_code("fes-live", run(args))
 }

@@ -70,8 +70,7 @@ impl Topics {
         Ok(self.sample.drain(rec, |m| {
             hops.sample(m);
             *progress = (m.seq, m.t_sample_ns);
-        })?
-            + self.estimate.drain(rec, |m| hops.estimate(m))?
+        })? + self.estimate.drain(rec, |m| hops.estimate(m))?
             + self.command.drain(rec, |m| hops.command(m))?
             + self.calibration.drain(rec, |m| *last = Some(*m))?
             + self.status.drain(rec, |_| {})?
@@ -180,7 +179,7 @@ fn session_metadata(cfg: &Config) -> BTreeMap<String, String> {
         ("seed".into(), cfg.session.seed.to_string()),
         ("namespace".into(), cfg.session.namespace.clone()),
         ("software_version".into(), env!("CARGO_PKG_VERSION").into()),
-        ("git_revision".into(), env!("FES_GIT_REVISION").into()),
+        ("git_revision".into(), fes_about::REVISION.into()),
         ("device_source".into(), cfg.device.source.to_string()),
         ("time_scale".into(), cfg.device.time_scale.to_string()),
     ])

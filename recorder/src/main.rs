@@ -16,10 +16,12 @@ mod live;
 
 /// MCAP recorder of an FES session.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(version = fes_about::VERSION, args_conflicts_with_subcommands = true)]
 struct Args {
     #[command(subcommand)]
-    command: Cmd,
+    command: Option<Cmd>,
+    #[command(flatten)]
+    docs: fes_about::Docs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -50,8 +52,12 @@ enum Cmd {
         #[arg(long, default_value = "report")]
         out: PathBuf,
     },
-    /// Compare two recordings message by message, ignoring clock stamps; exit status 1 and the
-    /// first difference if they differ. For checking that a replay reproduced a session.
+    /// Compare two recordings message by message, ignoring clock stamps, and print the first
+    /// difference. For checking that a replay reproduced a session. Exit status as cmp(1):
+    /// 0 identical, 1 different, 2 trouble (a file missing or unreadable).
+    #[command(
+        after_help = "Exit status: 0 identical, 1 different, 2 trouble (a file missing or unreadable)"
+    )]
     Compare {
         /// The first recording (for example the original session).
         a: PathBuf,
@@ -74,12 +80,17 @@ enum Cmd {
     },
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
-    match args.command {
+/// Exit status of `compare` for two recordings that differ (1, as cmp and diff).
+const DIFFERENT: u8 = 1;
+/// Exit status of `compare` when it could not compare (2, as cmp and diff).
+const TROUBLE: u8 = 2;
+
+fn run(command: Cmd) -> anyhow::Result<ExitCode> {
+    match command {
         Cmd::Record { common, output } => {
             let started = fes_runtime::startup::start(&common, Process::Recorder)?;
             let rt = started.realtime();
-            live::run(&started.cfg, &output, &rt, &started.shutdown)
+            live::run(&started.cfg, &output, &rt, &started.shutdown)?;
         }
         Cmd::Recover { input, output } => {
             if input == output {
@@ -90,14 +101,12 @@ fn run(args: Args) -> anyhow::Result<()> {
             if report.messages == 0 {
                 anyhow::bail!("nothing could be recovered from {}", input.display());
             }
-            Ok(())
         }
         Cmd::Report { input, out } => {
             let log = SessionLog::read(&input)?;
             for path in fes_report::report::write_report(&log, &input, &out)? {
                 println!("{}", path.display());
             }
-            Ok(())
         }
         Cmd::Compare { a, b, topics } => {
             let (la, lb) = (SessionLog::read(&a)?, SessionLog::read(&b)?);
@@ -107,13 +116,14 @@ fn run(args: Args) -> anyhow::Result<()> {
             }
             if reports.iter().all(|r| r.same()) {
                 println!("identical");
-                Ok(())
             } else {
-                Err(anyhow::anyhow!("the recordings differ"))
+                eprintln!("fes-recorder: the recordings differ");
+                return Ok(ExitCode::from(DIFFERENT));
             }
         }
-        Cmd::Dump { input } => dump(&SessionLog::read(&input)?),
+        Cmd::Dump { input } => dump(&SessionLog::read(&input)?)?,
     }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// `dump`: one line per message, in topic order.
@@ -141,5 +151,23 @@ fn dump(log: &SessionLog) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_runtime::cli::exit_code("fes-recorder", run(Args::parse()))
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    let Some(command) = args.command else {
+        return fes_about::missing_subcommand::<Args>();
+    };
+    let trouble = if matches!(command, Cmd::Compare { .. }) {
+        ExitCode::from(TROUBLE)
+    } else {
+        ExitCode::FAILURE
+    };
+    match run(command) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("fes-recorder: error: {e:#}");
+            trouble
+        }
+    }
 }

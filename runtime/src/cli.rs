@@ -7,14 +7,15 @@ use fes_shared::config::{Config, ConfigError};
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
     /// Session config (TOML); see config/default.toml for every field and its unit.
-    #[arg(long, default_value = "config/default.toml")]
+    #[arg(long, env = "FES_CONFIG", default_value = "config/default.toml")]
     pub config: PathBuf,
     /// iceoryx2 namespace, overriding session.namespace (each concurrent session needs its own).
     #[arg(long)]
     pub namespace: Option<String>,
-    /// Log level: error, warn, info, debug or trace.
-    #[arg(long, default_value = "info")]
-    pub log_level: String,
+    /// Log level (error, warn, info, debug, trace) or a tracing filter such as
+    /// `info,fes_estimator=debug` [default: $RUST_LOG if set, else info].
+    #[arg(long)]
+    pub log_level: Option<String>,
     /// Device source, overriding device.source: `virtual`, `serial` or `replay:<file.mcap>`.
     #[arg(long)]
     pub source: Option<fes_shared::config::Source>,

@@ -31,8 +31,8 @@ pub struct Started {
 
 pub fn start(common: &CommonArgs, process: Process) -> Result<Started, StartError> {
     let cfg = common.load()?;
-    let _log =
-        crate::logging::init(&common.log_level, process.name()).map_err(StartError::Logging)?;
+    let _log = crate::logging::init(common.log_level.as_deref(), process.name())
+        .map_err(StartError::Logging)?;
     let shutdown = Shutdown::install()?;
     Ok(Started {
         process,

@@ -168,6 +168,17 @@ impl Launch {
 
     /// `fes-launch` with the namespace's config and recordings directory, plus `args`.
     pub fn start_with(ns: &Namespace, config: &Path, args: &[&str]) -> Self {
+        Self::start_with_env(ns, config, args, &[])
+    }
+
+    /// [`Self::start_with`] with environment variables set for the launcher (and so for every
+    /// process it starts).
+    pub fn start_with_env(
+        ns: &Namespace,
+        config: &Path,
+        args: &[&str],
+        env: &[(&str, &std::ffi::OsStr)],
+    ) -> Self {
         let out = ns.dir.join("recordings");
         let results_before = session_results(&out);
         let child = Command::new(bin_dir().join("fes-launch"))
@@ -179,6 +190,7 @@ impl Launch {
             ])
             .args(["--out", out.to_str().unwrap()])
             .args(args)
+            .envs(env.iter().copied())
             // The session stops if the test process dies (PR_SET_PDEATHSIG in the launcher).
             .env(
                 fes_runtime::shutdown::SUPERVISOR_ENV,

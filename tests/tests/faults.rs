@@ -1045,6 +1045,8 @@ fn a_recording_shows_stimulation_off_after_the_controller_is_killed_under_the_la
     let run = launch.wait(Duration::from_secs(60));
     drop(obs);
     let stalls = probe.finish();
+    // The session ran and failed: exit status 1 (2 would say it never started).
+    assert_eq!(run.status.code(), Some(1), "{}", run.stderr);
     let dir = ns.dir.join("recordings");
     let recording = std::fs::read_dir(&dir)
         .unwrap()

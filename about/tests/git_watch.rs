@@ -1,5 +1,5 @@
 //! The build script's watched files: only files that exist (a missing one makes Cargo rerun the
-//! script, and rebuild the recorder and all that depends on it, on every build), and the ones a
+//! script, and rebuild fes-about and every program that depends on it, on every build), and the ones a
 //! commit, a checkout or `git add` change.
 
 #[path = "../git_watch.rs"]

@@ -1,5 +1,5 @@
-//! Records the git revision the recorder was built from (`FES_GIT_REVISION`), so that every
-//! recording says which code produced it. `-dirty` marks uncommitted changes to tracked files
+//! Records the git revision the programs were built from (`FES_GIT_REVISION`), so that
+//! `--version` and every recording say which code produced them. `-dirty` marks uncommitted changes to tracked files
 //! (as of the last change of HEAD or the index: see `git_watch.rs`); outside a git checkout (a
 //! source tarball) it is `unknown`.
 

@@ -7,7 +7,7 @@
 //! file under `refs/heads/`, or `packed-refs` once `git pack-refs` moved it there); a checkout
 //! rewrites HEAD; `git add` and commit rewrite the index, which is what marks the tree dirty or
 //! clean again. An edit that is not staged is not seen until one of those changes: watching every
-//! tracked file would rebuild the recorder (and all that depends on it) on any edit anywhere, so
+//! tracked file would rebuild fes-about (and every program, which all depend on it) on any edit anywhere, so
 //! `-dirty` means "tracked files differed from HEAD when the index or HEAD last changed".
 //!
 //! Shared by `build.rs` and a test (`tests/git_watch.rs`) through `#[path]`; no dependencies.

@@ -1,0 +1,373 @@
+//! What a lab user expects of every program (issue 14 §2): `--version` with the git revision,
+//! shell completions and man pages, exit statuses a script can act on, `FES_CONFIG`, the
+//! effective config, `RUST_LOG`, and systemd's readiness notification and unit file.
+
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use fes_recording::recording::Recording;
+use fes_shared::messages::{Calibration, Estimate};
+use fes_tests::{Launch, Namespace, bin_dir, exclusive, write_config};
+
+/// Every program a user runs (the processes too: a lab member may start one by hand).
+const PROGRAMS: [&str; 7] = [
+    "fes-launch",
+    "fes-acquisition",
+    "fes-estimator",
+    "fes-controller",
+    "fes-recorder",
+    "fes-live",
+    "fes-board-sim",
+];
+
+fn run(program: &str, args: &[&str]) -> Output {
+    Command::new(bin_dir().join(program))
+        .args(args)
+        .env_remove("FES_CONFIG")
+        .env_remove("RUST_LOG")
+        .env_remove("NOTIFY_SOCKET")
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap_or_else(|e| panic!("run {program}: {e}"))
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn every_program_says_its_version_and_the_git_revision() {
+    for p in PROGRAMS {
+        let out = run(p, &["--version"]);
+        assert!(out.status.success(), "{p} --version: {out:?}");
+        let line = text(&out.stdout);
+        let rest = line
+            .strip_prefix(&format!("{p} {} (git ", env!("CARGO_PKG_VERSION")))
+            .unwrap_or_else(|| panic!("{p} --version printed '{line}'"));
+        let revision = rest.trim_end().strip_suffix(')').expect("closing )");
+        let hex = revision.trim_end_matches("-dirty");
+        assert!(
+            revision == "unknown"
+                || (hex.len() == 40 && hex.chars().all(|c| c.is_ascii_hexdigit())),
+            "{p}: revision '{revision}'"
+        );
+    }
+}
+
+#[test]
+fn completions_and_man_pages_come_from_each_programs_own_options() {
+    let dir = std::env::temp_dir().join(format!("fes-man-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    for p in PROGRAMS {
+        let out = run(p, &["--completions", "bash"]);
+        assert!(out.status.success(), "{p} --completions bash: {out:?}");
+        let script = text(&out.stdout);
+        assert!(
+            script.contains(&format!("complete -F _{}", p.replace('-', "__")))
+                || script.contains(p),
+            "{p}: {script}"
+        );
+        let out = run(p, &["--man", dir.to_str().unwrap()]);
+        assert!(out.status.success(), "{p} --man: {out:?}");
+        let page = std::fs::read_to_string(dir.join(format!("{p}.1"))).expect("its page");
+        assert!(
+            page.starts_with(".ie") || page.contains(&format!(".TH {p} 1")),
+            "{p}.1: {page}"
+        );
+    }
+    // The options a lab user types, and every subcommand with a page of its own.
+    let launch = text(&run("fes-launch", &["--completions", "bash"]).stdout);
+    for opt in [
+        "--duration",
+        "--board",
+        "--live",
+        "--print-config",
+        "--config",
+    ] {
+        assert!(launch.contains(opt), "fes-launch's completions lack {opt}");
+    }
+    for sub in ["record", "recover", "report", "compare", "dump"] {
+        assert!(
+            dir.join(format!("fes-recorder-{sub}.1")).is_file(),
+            "no page for fes-recorder {sub}"
+        );
+    }
+    let compare = std::fs::read_to_string(dir.join("fes-recorder-compare.1")).unwrap();
+    assert!(compare.contains("2 trouble"), "{compare}");
+    // A program with subcommands still wants one: the usage error, exit status 2.
+    let out = run("fes-recorder", &[]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(text(&out.stderr).contains("compare"), "{out:?}");
+    // --completions stands alone.
+    assert_eq!(
+        run("fes-recorder", &["--completions", "bash", "dump", "x"])
+            .status
+            .code(),
+        Some(2)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A recording of a calibration and three estimates, the last with `tau_pf_nm = last`.
+fn recording(path: &Path, last: f64) {
+    let mut rec = Recording::create(path, "none".parse().unwrap(), 0).unwrap();
+    let mut cal = rec.add_channel::<Calibration>().unwrap();
+    let fit = Calibration {
+        x: [2.0, 0.04, 0.01, 190.0],
+        ..Calibration::default()
+    };
+    rec.write(&mut cal, &fit).unwrap();
+    let mut ch = rec.add_channel::<Estimate>().unwrap();
+    for seq in 0..3 {
+        let e = Estimate {
+            seq,
+            tau_pf_nm: if seq == 2 { last } else { 0.5 },
+            ..Estimate::default()
+        };
+        rec.write(&mut ch, &e).unwrap();
+    }
+    rec.finish().unwrap();
+}
+
+#[test]
+fn compare_exits_0_identical_1_different_2_trouble_as_cmp_does() {
+    let ns = Namespace::new("compare");
+    let (a, b, c) = (
+        ns.dir.join("a.mcap"),
+        ns.dir.join("b.mcap"),
+        ns.dir.join("c.mcap"),
+    );
+    recording(&a, 1.0);
+    recording(&b, 1.0);
+    recording(&c, 1.5);
+    let code = |x: &Path, y: &Path| {
+        let out = run(
+            "fes-recorder",
+            &["compare", x.to_str().unwrap(), y.to_str().unwrap()],
+        );
+        (out.status.code(), text(&out.stdout) + &text(&out.stderr))
+    };
+    let (same, says) = code(&a, &b);
+    assert_eq!(same, Some(0), "{says}");
+    assert!(says.contains("identical"), "{says}");
+    let (differ, says) = code(&a, &c);
+    assert_eq!(differ, Some(1), "{says}");
+    assert!(says.contains("first difference at seq 2"), "{says}");
+    let missing = ns.dir.join("missing.mcap");
+    let (trouble, says) = code(&a, &missing);
+    assert_eq!(trouble, Some(2), "{says}");
+    assert!(
+        says.contains("missing.mcap"),
+        "the error names the file: {says}"
+    );
+    let garbage = ns.dir.join("garbage.mcap");
+    std::fs::write(&garbage, b"not a recording").unwrap();
+    assert_eq!(code(&a, &garbage).0, Some(2));
+}
+
+#[test]
+fn fes_config_names_the_config_and_print_config_shows_what_the_session_would_run() {
+    let ns = Namespace::new("printcfg");
+    let cfg = write_config(
+        &ns,
+        "lab.toml",
+        "[session]\nsubject_id = \"S07\"\n[device]\ntime_scale = 2.0\n",
+    );
+    let out = Command::new(bin_dir().join("fes-launch"))
+        .args(["--print-config", "--namespace", "bench7"])
+        .env("FES_CONFIG", &cfg)
+        .env_remove("RUST_LOG")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let toml = text(&out.stdout);
+    let effective =
+        fes_shared::config::Config::parse(&toml).expect("the printed config loads back");
+    assert_eq!(effective.session.subject_id, "S07", "from FES_CONFIG");
+    assert_eq!(effective.device.time_scale, 2.0);
+    assert_eq!(
+        effective.session.namespace, "bench7",
+        "the command line's override applied"
+    );
+    // --config beats FES_CONFIG.
+    let other = write_config(&ns, "other.toml", "[session]\nsubject_id = \"S08\"\n");
+    let out = Command::new(bin_dir().join("fes-launch"))
+        .args(["--print-config", "--config", other.to_str().unwrap()])
+        .env("FES_CONFIG", &cfg)
+        .output()
+        .unwrap();
+    assert!(
+        text(&out.stdout).contains("subject_id = \"S08\""),
+        "{out:?}"
+    );
+    // A config that does not load: no session, exit status 2, the file named.
+    let out = Command::new(bin_dir().join("fes-launch"))
+        .args(["--print-config"])
+        .env("FES_CONFIG", ns.dir.join("nowhere.toml"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(text(&out.stderr).contains("nowhere.toml"), "{out:?}");
+}
+
+#[test]
+fn a_session_that_cannot_start_exits_2() {
+    let ns = Namespace::new("nostart");
+    let bad = write_config(&ns, "bad.toml", "[safety]\nmax_pw_us = -5.0\n");
+    let out = Command::new(bin_dir().join("fes-launch"))
+        .args([
+            "--config",
+            bad.to_str().unwrap(),
+            "--namespace",
+            &ns.name,
+            "--duration",
+            "1",
+        ])
+        .args(["--out", ns.dir.join("rec").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(text(&out.stderr).contains("max_pw_us"), "{out:?}");
+    let good = write_config(&ns, "good.toml", "");
+    let out = Command::new(bin_dir().join("fes-launch"))
+        .args(["--config", good.to_str().unwrap(), "--namespace", &ns.name])
+        .args(["--duration", "1"])
+        .env("RUST_LOG", "fes_launch=loud")
+        .args(["--out", ns.dir.join("rec").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(
+        text(&out.stderr).contains("RUST_LOG 'fes_launch=loud'"),
+        "{out:?}"
+    );
+}
+
+/// systemd's notification socket, played by the test: a datagram socket at a path of its own.
+struct NotifySocket {
+    path: PathBuf,
+    socket: UnixDatagram,
+}
+
+impl NotifySocket {
+    fn new(ns: &Namespace) -> Self {
+        let path = ns.dir.join("notify.sock");
+        let socket = UnixDatagram::bind(&path).unwrap();
+        socket
+            .set_read_timeout(Some(Duration::from_millis(50)))
+            .unwrap();
+        Self { path, socket }
+    }
+
+    fn recv(&self) -> Option<String> {
+        let mut buf = [0u8; 512];
+        let n = self.socket.recv(&mut buf).ok()?;
+        Some(text(&buf[..n]))
+    }
+}
+
+#[test]
+fn under_systemd_the_launcher_is_ready_when_every_process_is_and_rust_log_reaches_them_all() {
+    let _machine = exclusive();
+    let ns = Namespace::new("notify");
+    let sock = NotifySocket::new(&ns);
+    let config = write_config(&ns, "c.toml", "");
+    // RUST_LOG=warn (no --log-level): neither the launcher nor any process it starts logs at
+    // info, the level they would use without it.
+    let launch = Launch::start_with_env(
+        &ns,
+        &config,
+        &["--duration", "3"],
+        &[
+            ("NOTIFY_SOCKET", sock.path.as_os_str()),
+            ("RUST_LOG", std::ffi::OsStr::new("warn")),
+        ],
+    );
+    let start = Instant::now();
+    let mut messages = Vec::new();
+    while !messages.iter().any(|m: &String| m.contains("READY=1")) {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no READY=1: {messages:?}"
+        );
+        if let Some(m) = sock.recv() {
+            messages.push(m);
+        }
+    }
+    // Ready means running: every process is there.
+    for p in [
+        "fes-recorder",
+        "fes-estimator",
+        "fes-controller",
+        "fes-acquisition",
+    ] {
+        assert!(launch.child_pid(p).is_some(), "READY=1 before {p} ran");
+    }
+    let done = launch.wait(Duration::from_secs(60));
+    while let Some(m) = sock.recv() {
+        messages.push(m);
+    }
+    assert!(done.status.success(), "{}", done.stderr);
+    assert!(
+        messages.iter().any(|m| m.contains("STOPPING=1")),
+        "{messages:?}"
+    );
+    assert!(
+        !done.stderr.contains(" INFO "),
+        "RUST_LOG=warn ignored:\n{}",
+        done.stderr
+    );
+    assert!(
+        done.stdout.contains("result"),
+        "the summary still prints: {}",
+        done.stdout
+    );
+}
+
+#[test]
+fn the_example_systemd_unit_verifies() {
+    let unit = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/fes-session.service"),
+    )
+    .unwrap();
+    let Ok(version) = Command::new("systemd-analyze").arg("--version").output() else {
+        println!(
+            "SKIPPED: systemd-analyze not found; the unit's keys are still checked by fes-launch's unit tests"
+        );
+        return;
+    };
+    assert!(version.status.success());
+    // The unit as installed on this machine: this build's fes-launch, this checkout.
+    let dir = std::env::temp_dir().join(format!("fes-unit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let here = unit
+        .replace(
+            "/opt/fes-exo/target/release/fes-launch",
+            bin_dir().join("fes-launch").to_str().unwrap(),
+        )
+        .replace(
+            "/opt/fes-exo",
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .parent()
+                .unwrap()
+                .to_str()
+                .unwrap(),
+        );
+    let path = dir.join("fes-session.service");
+    std::fs::write(&path, here).unwrap();
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .output()
+        .unwrap();
+    std::fs::remove_dir_all(&dir).unwrap();
+    // systemd-analyze exits 0 on an unknown key or a bad value: any complaint fails the test.
+    assert!(
+        out.status.success() && out.stderr.is_empty() && out.stdout.is_empty(),
+        "{}{}",
+        text(&out.stdout),
+        text(&out.stderr)
+    );
+}
