@@ -135,12 +135,16 @@ struct RecorderGate {
 }
 
 impl RecorderGate {
-    fn open(ipc: &Ipc) -> anyhow::Result<Self> {
-        Ok(Self {
+    /// The gate a lock-step replay needs; none at the recorded pace.
+    fn for_config(cfg: &Config, ipc: &Ipc) -> anyhow::Result<Option<Self>> {
+        if !cfg.device.lockstep_replay() {
+            return Ok(None);
+        }
+        Ok(Some(Self {
             statuses: ipc.polled_subscriber_with_buffer::<Status>(64)?,
             recorded_ns: None,
             published: vec![0; RECORDER_LEAD],
-        })
+        }))
     }
 
     fn hear(&mut self) -> anyhow::Result<()> {
@@ -228,11 +232,7 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, rt)?;
     let mut latency = Latency::new();
     let mut counters = Counters::default();
-    let mut gate = if cfg.device.lockstep_replay() {
-        Some(RecorderGate::open(&ipc)?)
-    } else {
-        None
-    };
+    let mut gate = RecorderGate::for_config(cfg, &ipc)?;
     status.ready(&counters, &latency)?;
     info!(
         "replaying {} samples of {} ({} pace)",

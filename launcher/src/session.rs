@@ -208,7 +208,6 @@ fn progress(monitor: &Monitor, elapsed: Duration) {
     );
 }
 
-/// Runs a whole session; Ok(true) if every process started, ran and stopped cleanly.
 /// How a session ended, for the exit status (`fes-launch --help` documents it).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
@@ -220,6 +219,19 @@ pub enum Outcome {
     DidNotStart,
 }
 
+/// What runs during a session besides the four processes, and what the launcher hears.
+struct Session<'a> {
+    args: &'a Args,
+    shutdown: Shutdown,
+    ipc: Ipc,
+    monitor: Monitor,
+    board: Option<Board>,
+    live: Option<LiveView>,
+    /// A replay ends when acquisition has published the whole file.
+    replay: bool,
+}
+
+/// Runs a whole session: set up, start in order, supervise, stop in order, summarise.
 pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let cfg = args.common.load()?;
     if let Some(d) = args.duration
@@ -237,10 +249,10 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     let session_id = format!("{}-{ns}", utc_stamp());
     let recording = args.out.join(format!("{session_id}.mcap"));
     // The board first: every process after it talks to it (docs/board.md).
-    let mut board = start_board(args, &cfg, &bins, &session_id)?;
+    let board = start_board(args, &cfg, &bins, &session_id)?;
 
     let ipc = Ipc::open("launcher", &ns)?;
-    let mut monitor = Monitor {
+    let monitor = Monitor {
         statuses: ipc.polled_subscriber::<Status>()?,
         calibrations: ipc.polled_subscriber::<Calibration>()?,
         links: ipc.polled_subscriber::<Link>()?,
@@ -248,85 +260,30 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
         calibration: None,
         link: None,
     };
-
-    // Every process sees the same config: the file plus the launcher's overrides.
-    let mut common = vec![
-        "--config".to_string(),
-        args.common.config.display().to_string(),
-        "--namespace".into(),
-        ns.clone(),
-        "--source".into(),
-        if board.is_some() {
-            "serial".to_string()
-        } else {
-            cfg.device.source.to_string()
-        },
-    ];
-    if let Some(b) = &board {
-        common.extend(["--serial-path".into(), b.pty.clone()]);
-    }
-    // Without --log-level every process reads the RUST_LOG it inherits, as the launcher did.
-    if let Some(level) = &args.common.log_level {
-        common.extend(["--log-level".into(), level.clone()]);
-    }
-    if let Some(pace) = args.common.replay_pace {
-        common.extend(["--replay-pace".into(), format!("{pace:?}").to_lowercase()]);
-    }
-    let replay = board.is_none() && cfg.device.replay_file().is_some();
+    let common = process_args(args, &cfg, board.as_ref());
     info!(
         "session {session_id}: config {}, recording {}",
         args.common.config.display(),
         recording.display()
     );
-
-    // The live view first, so it sees the first sample; if it cannot start, the session goes
-    // on without it.
-    let mut live = args
-        .live
-        .and_then(|addr| match LiveView::start(&bins, addr, &common) {
-            Ok(l) => {
-                info!(
-                    "live view started (pid {}): open Foxglove and connect to {}",
-                    l.pid(),
-                    l.url()
-                );
-                Some(l)
-            }
-            Err(e) => {
-                warn!("no live view: {e:#}");
-                None
-            }
-        });
+    let mut session = Session {
+        args,
+        shutdown,
+        ipc,
+        monitor,
+        replay: board.is_none() && cfg.device.replay_file().is_some(),
+        board,
+        // The live view first, so it sees the first sample.
+        live: start_live_view(args, &bins, &common),
+    };
 
     // Newest first: if any path drops this early, Vec drops front to back, so acquisition is
     // still stopped before the others.
     let mut children: Vec<Managed> = Vec::new();
-    let mut failure: Option<String> = None;
-    let mut started_all = true;
-    for p in START_ORDER {
-        let mut argv = common.clone();
-        match p {
-            Process::Recorder => {
-                argv.splice(0..0, ["record".to_string()]);
-                argv.extend(["--output".to_string(), recording.display().to_string()]);
-            }
-            Process::Estimator => argv.splice(0..0, ["live".to_string()]).for_each(drop),
-            _ => {}
-        }
-        let mut child = Managed::spawn(&bins, p, &argv)?;
-        let ready = wait_ready(&mut monitor, &mut child, &shutdown);
-        info!("{} started (pid {})", p.name(), child.pid());
-        children.insert(0, child);
-        if let Err(e) = ready {
-            failure = Some(format!("start-up failed: {e:#}"));
-            started_all = false;
-            break;
-        }
-    }
-
+    let mut failure = session.start_processes(&bins, &common, &recording, &mut children)?;
+    let started_all = failure.is_none();
     let start = Instant::now();
-    let mut next_progress = start + PROGRESS_PERIOD;
-    if failure.is_none() {
+    if started_all {
         crate::service_manager::ready(&session_id);
         info!(
             "all processes ready; running {}",
@@ -335,83 +292,15 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
                 None => "until Ctrl-C".to_string(),
             }
         );
-    }
-    while failure.is_none() {
-        // A dead process is noticed within 5 ms: the session, acquisition first, stops then.
-        std::thread::sleep(Duration::from_millis(5));
-        monitor.drain();
-        if shutdown.requested() {
-            info!("stop requested");
-            break;
-        }
-        if args
-            .duration
-            .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
-        {
-            break;
-        }
-        if let Some(c) = children
-            .iter_mut()
-            .find_map(|c| c.poll().map(|st| (c.process, st)))
-        {
-            if replay && c.0 == Process::Acquisition && c.1.success() {
-                info!("replay finished: every recorded sample was published");
-                break;
-            }
-            failure = Some(format!("{} exited unexpectedly ({})", c.0.name(), c.1));
-            break;
-        }
-        if let Some(l) = &mut live
-            && l.poll()
-        {
-            // A killed live view leaves its iceoryx2 node behind, and nobody else would clean
-            // it up before the session ends.
-            ipc.cleanup_dead_nodes();
-        }
-        if let Some(st) = board.as_mut().and_then(Board::poll) {
-            failure = Some(format!("the board exited unexpectedly ({st})"));
-            break;
-        }
-        if Instant::now() >= next_progress {
-            progress(&monitor, start.elapsed());
-            next_progress += PROGRESS_PERIOD;
-        }
+        failure = session.supervise(&mut children, start);
     }
     let wall = start.elapsed();
-
     if let Some(f) = &failure {
         error!("{f}");
     }
     crate::service_manager::stopping();
-    for p in STOP_ORDER {
-        if let Some(child) = children.iter_mut().find(|c| c.process == p) {
-            let st = child.stop(|| monitor.drain());
-            if child.killed {
-                warn!(
-                    "{} did not stop within the timeout and was killed",
-                    p.name()
-                );
-            } else if !st.success() {
-                warn!("{} exited with {st}", p.name());
-            }
-        }
-    }
-    monitor.drain();
-    if let Some(l) = &mut live {
-        l.stop();
-    }
-    // The board last, after the recorder: a real board is never stopped by the PC.
-    if let Some(b) = &mut board {
-        let st = b.stop();
-        if b.killed {
-            warn!(
-                "{} did not stop within the timeout and was killed",
-                b.name()
-            );
-        } else if !b.clean() {
-            warn!("{} exited with {st}", b.name());
-        }
-    }
+    session.stop(&mut children);
+
     let summary = Summary::new(
         &cfg,
         &Ended {
@@ -421,29 +310,14 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
             recording: &recording,
             failure: failure.as_deref(),
         },
-        &monitor,
+        &session.monitor,
         &children,
     )
-    .with_board(board.as_ref())
-    .with_live(live.as_ref());
-    drop(monitor);
-    drop(ipc);
+    .with_board(session.board.as_ref())
+    .with_live(session.live.as_ref());
+    drop(session);
     remove_namespace_leftovers(&ns);
-
-    let text = summary.render();
-    println!("{text}");
-    let summary_path = args.out.join(format!("{session_id}.summary.txt"));
-    if let Err(e) = std::fs::write(&summary_path, &text) {
-        warn!("could not write {}: {e}", summary_path.display());
-    }
-    let result_path = args.out.join(format!("{session_id}.json"));
-    let result = crate::result::SessionResult::new(&summary, &summary_path);
-    let written = serde_json::to_string_pretty(&result)
-        .map_err(anyhow::Error::from)
-        .and_then(|json| Ok(std::fs::write(&result_path, json + "\n")?));
-    if let Err(e) = written {
-        warn!("could not write {}: {e:#}", result_path.display());
-    }
+    write_outputs(args, &session_id, &summary);
     Ok(if !started_all {
         Outcome::DidNotStart
     } else if summary.ok() {
@@ -451,6 +325,187 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     } else {
         Outcome::Failed
     })
+}
+
+/// The arguments every process gets, so that all see the same config: the file plus the
+/// launcher's overrides.
+fn process_args(
+    args: &Args,
+    cfg: &fes_shared::config::Config,
+    board: Option<&Board>,
+) -> Vec<String> {
+    let mut common = vec![
+        "--config".to_string(),
+        args.common.config.display().to_string(),
+        "--namespace".into(),
+        cfg.session.namespace.clone(),
+        "--source".into(),
+        if board.is_some() {
+            "serial".to_string()
+        } else {
+            cfg.device.source.to_string()
+        },
+    ];
+    if let Some(b) = board {
+        common.extend(["--serial-path".into(), b.pty.clone()]);
+    }
+    // Without --log-level every process reads the RUST_LOG it inherits, as the launcher did.
+    if let Some(level) = &args.common.log_level {
+        common.extend(["--log-level".into(), level.clone()]);
+    }
+    if let Some(pace) = args.common.replay_pace {
+        common.extend(["--replay-pace".into(), format!("{pace:?}").to_lowercase()]);
+    }
+    common
+}
+
+/// The live view, if `--live` asks for it; if it cannot start, the session goes on without it.
+fn start_live_view(args: &Args, bins: &Path, common: &[String]) -> Option<LiveView> {
+    let addr = args.live?;
+    match LiveView::start(bins, addr, common) {
+        Ok(l) => {
+            info!(
+                "live view started (pid {}): open Foxglove and connect to {}",
+                l.pid(),
+                l.url()
+            );
+            Some(l)
+        }
+        Err(e) => {
+            warn!("no live view: {e:#}");
+            None
+        }
+    }
+}
+
+impl Session<'_> {
+    /// Starts the processes in [`START_ORDER`], each once the one before reported ready. The
+    /// reason when one did not start or report ready; Err only when one could not be spawned.
+    fn start_processes(
+        &mut self,
+        bins: &Path,
+        common: &[String],
+        recording: &Path,
+        children: &mut Vec<Managed>,
+    ) -> anyhow::Result<Option<String>> {
+        for p in START_ORDER {
+            let mut argv = common.to_vec();
+            match p {
+                Process::Recorder => {
+                    argv.splice(0..0, ["record".to_string()]);
+                    argv.extend(["--output".to_string(), recording.display().to_string()]);
+                }
+                Process::Estimator => argv.splice(0..0, ["live".to_string()]).for_each(drop),
+                _ => {}
+            }
+            let mut child = Managed::spawn(bins, p, &argv)?;
+            let ready = wait_ready(&mut self.monitor, &mut child, &self.shutdown);
+            info!("{} started (pid {})", p.name(), child.pid());
+            children.insert(0, child);
+            if let Err(e) = ready {
+                return Ok(Some(format!("start-up failed: {e:#}")));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Runs until the duration is over, a stop is requested, a replay is done, or something
+    /// dies; the failure, if it was one.
+    fn supervise(&mut self, children: &mut [Managed], start: Instant) -> Option<String> {
+        let mut next_progress = start + PROGRESS_PERIOD;
+        loop {
+            // A dead process is noticed within 5 ms: the session, acquisition first, stops then.
+            std::thread::sleep(Duration::from_millis(5));
+            self.monitor.drain();
+            if self.shutdown.requested() {
+                info!("stop requested");
+                return None;
+            }
+            if self
+                .args
+                .duration
+                .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+            {
+                return None;
+            }
+            if let Some((p, st)) = children
+                .iter_mut()
+                .find_map(|c| c.poll().map(|st| (c.process, st)))
+            {
+                if self.replay && p == Process::Acquisition && st.success() {
+                    info!("replay finished: every recorded sample was published");
+                    return None;
+                }
+                return Some(format!("{} exited unexpectedly ({st})", p.name()));
+            }
+            if let Some(l) = &mut self.live
+                && l.poll()
+            {
+                // A killed live view leaves its iceoryx2 node behind, and nobody else would
+                // clean it up before the session ends.
+                self.ipc.cleanup_dead_nodes();
+            }
+            if let Some(st) = self.board.as_mut().and_then(Board::poll) {
+                return Some(format!("the board exited unexpectedly ({st})"));
+            }
+            if Instant::now() >= next_progress {
+                progress(&self.monitor, start.elapsed());
+                next_progress += PROGRESS_PERIOD;
+            }
+        }
+    }
+
+    /// Stops the processes in [`STOP_ORDER`] (acquisition first: stimulation off), then the
+    /// live view, then the board.
+    fn stop(&mut self, children: &mut [Managed]) {
+        for p in STOP_ORDER {
+            if let Some(child) = children.iter_mut().find(|c| c.process == p) {
+                let st = child.stop(|| self.monitor.drain());
+                if child.killed {
+                    warn!(
+                        "{} did not stop within the timeout and was killed",
+                        p.name()
+                    );
+                } else if !st.success() {
+                    warn!("{} exited with {st}", p.name());
+                }
+            }
+        }
+        self.monitor.drain();
+        if let Some(l) = &mut self.live {
+            l.stop();
+        }
+        // The board last, after the recorder: a real board is never stopped by the PC.
+        if let Some(b) = &mut self.board {
+            let st = b.stop();
+            if b.killed {
+                warn!(
+                    "{} did not stop within the timeout and was killed",
+                    b.name()
+                );
+            } else if !b.clean() {
+                warn!("{} exited with {st}", b.name());
+            }
+        }
+    }
+}
+
+/// The summary on stdout and beside the recording, and the result for programs.
+fn write_outputs(args: &Args, session_id: &str, summary: &Summary) {
+    let text = summary.render();
+    println!("{text}");
+    let summary_path = args.out.join(format!("{session_id}.summary.txt"));
+    if let Err(e) = std::fs::write(&summary_path, &text) {
+        warn!("could not write {}: {e}", summary_path.display());
+    }
+    let result_path = args.out.join(format!("{session_id}.json"));
+    let result = crate::result::SessionResult::new(summary, &summary_path);
+    let written = serde_json::to_string_pretty(&result)
+        .map_err(anyhow::Error::from)
+        .and_then(|json| Ok(std::fs::write(&result_path, json + "\n")?));
+    if let Err(e) = written {
+        warn!("could not write {}: {e:#}", result_path.display());
+    }
 }
 
 /// Starts the board `--board` asks for, if any.
