@@ -132,7 +132,7 @@ impl Drop for Sim {
 
 /// The event log's lines, read with no JSON crate: the format is fixed (fes-board's event_log).
 mod serde_like {
-    #[derive(Debug)]
+    #[derive(Debug, PartialEq)]
     pub struct Line {
         pub t_board_us: u64,
         pub pw_us: f64,
@@ -165,12 +165,17 @@ fn the_boards_watchdog_stops_stimulation_when_the_host_falls_silent() {
     assert_eq!(info.protocol_version, PROTOCOL_VERSION);
     assert_eq!(u64::from(info.link_watchdog_ms), WATCHDOG_MS);
 
-    // A second of Drives at 200 us, each answering the Reading just received.
+    // 100 Drives at 200 us, each answering the Reading just received (a second when this
+    // thread is run in time; longer on a loaded machine, hence a count, not a duration).
     let start = Instant::now();
     let mut answered: Option<Reading> = None;
     let mut drives = 0;
     let mut frames = vec![];
-    while start.elapsed() < Duration::from_secs(1) {
+    while drives < 100 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "only {drives} Drives in a minute"
+        );
         frames.clear();
         sim.poll_into(&mut frames);
         let newest = frames.iter().rev().find_map(|f| match f {
@@ -195,7 +200,6 @@ fn the_boards_watchdog_stops_stimulation_when_the_host_falls_silent() {
         std::thread::sleep(Duration::from_millis(1));
     }
     let last = answered.expect("Readings arrived");
-    assert!(drives >= 80, "only {drives} Drives in a second");
     // Silence: the board must stop on its own.
     let after = sim.frames_for(Duration::from_millis(200));
     let stopped = after.iter().rev().find_map(|f| match f {
@@ -212,12 +216,23 @@ fn the_boards_watchdog_stops_stimulation_when_the_host_falls_silent() {
         "never reached 200 us: {events:?}"
     );
     let wd: Vec<_> = events.iter().filter(|e| e.reason == "watchdog").collect();
-    assert_eq!(wd.len(), 1, "{events:?}");
-    let wd = wd[0];
-    assert_eq!(wd.pw_us, 0.0);
-    let last_drive = wd
-        .last_drive_us
-        .expect("a watchdog line names the last Drive");
+    // The watchdog never stops a host that answers in time: every stop, also one while this
+    // thread drove (it is not real-time, and a loaded machine may not run it for 30 ms, which
+    // the board rightly stops), comes the watchdog time after the last valid Drive.
+    for w in &wd {
+        let gap = w.t_board_us
+            - w.last_drive_us
+                .expect("a watchdog line names the last Drive");
+        assert!(
+            (WATCHDOG_MS * 1000..=WATCHDOG_MS * 1000 + 1000).contains(&gap),
+            "watchdog stop {gap} us after the last Drive: {events:?}"
+        );
+        assert_eq!(w.pw_us, 0.0);
+    }
+    // The silence's stop is the last line: nothing stimulates after it.
+    let wd = *wd.last().expect("a watchdog stop after the silence");
+    assert_eq!(events.last(), Some(wd), "{events:?}");
+    let last_drive = wd.last_drive_us.unwrap();
     // The last valid Drive is the one that answered the last Reading we saw.
     assert!(
         (last.t_board_us..last.t_board_us + 10_000).contains(&last_drive),
