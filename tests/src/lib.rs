@@ -494,9 +494,13 @@ pub struct BoardEvent {
 }
 
 /// Every line of a board's event log; panics on a line that is not one (the log is a contract).
+/// A last line without its newline is the one the board was sending when it was stopped (QEMU
+/// killed mid-line at the session's end): not a line yet, so not read.
 pub fn board_events(path: &Path) -> Vec<BoardEvent> {
     let text = std::fs::read_to_string(path).unwrap_or_default();
-    text.lines()
+    let complete = text.rfind('\n').map_or("", |end| &text[..=end]);
+    complete
+        .lines()
         .map(|l| {
             let v: serde_json::Value = serde_json::from_str(l)
                 .unwrap_or_else(|e| panic!("{}: not JSON ({e}): {l}", path.display()));
