@@ -8,6 +8,10 @@ use hdrhistogram::Histogram;
 
 use fes_shared::messages::Status;
 
+mod hgrm;
+
+pub use hgrm::percentile_distribution;
+
 pub use fes_shared::messages::{HOPS, Hop};
 
 /// Longest latency a histogram holds exactly (ns); longer values saturate here.
@@ -121,38 +125,6 @@ impl Latency {
             .map(|h| format!("{:<18} {}", h.name(), self.percentiles(h)))
             .collect()
     }
-}
-
-/// HdrHistogram's percentile-distribution text (what its plotters read), values of ns
-/// histograms written in us.
-pub fn percentile_distribution(h: &Histogram<u64>) -> String {
-    let mut s = String::from("       Value     Percentile TotalCount 1/(1-Percentile)\n\n");
-    for v in h.iter_quantiles(1) {
-        let p = v.quantile_iterated_to();
-        let inv = if p < 1.0 {
-            format!("{:.2}", 1.0 / (1.0 - p))
-        } else {
-            "inf".into()
-        };
-        s += &format!(
-            "{:12.3} {:14.12} {:10} {:>14}\n",
-            v.value_iterated_to() as f64 / 1000.0,
-            p,
-            v.count_since_last_iteration(),
-            inv
-        );
-    }
-    s += &format!(
-        "#[Mean    = {:12.3}, StdDeviation   = {:12.3}]\n",
-        h.mean() / 1000.0,
-        h.stdev() / 1000.0
-    );
-    s += &format!(
-        "#[Max     = {:12.3}, Total count    = {:12}]\n",
-        h.max() as f64 / 1000.0,
-        h.len()
-    );
-    s
 }
 
 #[cfg(test)]
