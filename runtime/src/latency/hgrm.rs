@@ -262,9 +262,12 @@ mod tests {
         assert_eq!(format!("{:.3}", 0.2875), "0.287");
     }
 
+    /// Two ports of the Java code pin their output for these values in their tests:
     /// HdrHistogramJS (`src/Histogram.spec.ts`, "should compute percentile distribution") and
-    /// HdrHistogram_vala (`tests/`, "output_percentile_distribution") check their ports' output
-    /// against Java's for these values; their expected texts, with the histograms they used.
+    /// HdrHistogram_vala (`tests/Histogram.test.vala`, "output_percentile_distribution"). Their
+    /// expected texts, with the histograms they used. (No text written by Java itself together
+    /// with the values that made it was found; HdrHistogram's GoogleChartsExample files are an
+    /// older format without their data.)
     #[test]
     fn matches_the_reference_outputs_of_the_ports() {
         let js = histogram(1, (1 << 53) - 1, &[25, 50, 75]);
