@@ -2,13 +2,25 @@
 //!
 //! From a CSV with the header `t_s,pw_us,z_nm` and an optional `truth_nm` column, or from an MCAP
 //! recording of this project (its `/fes/sample` channel). Bad input is an error that names the
-//! line and the column, never a panic. Times must increase strictly from row to row (the
-//! estimators step once per row and read the sample interval from the first two), and an empty
-//! `truth_nm` field means the truth of that row is unknown.
+//! line and the column, never a panic. A CSV's times must step by one tick, 10 ms (the
+//! estimators step once per row at 100 Hz), within [`TICK_TOLERANCE`]; an empty `truth_nm`
+//! field means the truth of that row is unknown. The CSV is read with the csv crate (RFC 4180
+//! quoting), so spreadsheet exports load: quoted headers and fields, a UTF-8 byte-order mark,
+//! CRLF line ends, empty trailing rows.
 
 use std::path::{Path, PathBuf};
 
 use fes_recording::reading::SessionLog;
+use fes_shared::config::TICK_S;
+
+/// How far a CSV row's time may be from one tick after the previous row's, as a fraction of the
+/// tick: 1 % = 100 us. Times written as doubles are off by 1e-12 of their value (an hour-long
+/// trial: under 1 ns), times rounded to 4 decimals are exact at 10 ms steps, and even times
+/// stored as 32-bit floats stay within it for the first 17 minutes (1024 s, where their step
+/// reaches 122 us); a dropped or repeated sample (100 %) or a trial at another rate (17 % at
+/// 120 Hz) is far outside. The filters step once per
+/// row with the tick's time constant, so a trial at any other rate would be read wrongly.
+pub const TICK_TOLERANCE: f64 = 0.01;
 
 /// One row of a trial.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -64,6 +76,18 @@ pub enum TrialError {
         t_s: f64,
         previous: f64,
     },
+    #[error(
+        "{path}: line {line}: column `t_s`: {t_s} s is {:.3} ms after the previous row's {previous} s; rows must be 10 ms apart (100 Hz, within 1%)",
+        (t_s - previous) * 1e3
+    )]
+    TickInterval {
+        path: PathBuf,
+        line: usize,
+        t_s: f64,
+        previous: f64,
+    },
+    #[error("{path}: not readable as CSV")]
+    Csv { path: PathBuf, source: csv::Error },
     #[error("{path}: no data rows")]
     Empty { path: PathBuf },
     #[error("{message}")]
@@ -84,16 +108,31 @@ impl Trial {
         }
     }
 
+    /// Reads a trial from CSV text as a spreadsheet saves it: RFC 4180 quoting (the csv crate),
+    /// a UTF-8 byte-order mark, CRLF or LF line ends, blank lines (or rows of empty fields)
+    /// anywhere, spaces around fields. Rows must be one tick (10 ms) apart within
+    /// [`TICK_TOLERANCE`]; errors name the line as a spreadsheet numbers it (header = line 1).
     pub fn from_csv(path: &Path, text: &str) -> Result<Self, TrialError> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
-        let header: Vec<&str> = lines
-            .next()
-            .map(|(_, h)| h.split(',').map(str::trim).collect())
-            .unwrap_or_default();
-        let col = |name: &'static str| header.iter().position(|h| *h == name);
+        // Excel's "CSV UTF-8" starts with a byte-order mark, which the csv crate keeps as part of
+        // the first header name.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(true)
+            // Rows of the wrong length are our own error, naming the line.
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let csv_error = |source| TrialError::Csv {
+            path: path.into(),
+            source,
+        };
+        let header: Vec<String> = reader
+            .headers()
+            .map_err(csv_error)?
+            .iter()
+            .map(str::to_owned)
+            .collect();
+        let col = |name: &'static str| header.iter().position(|h| h == name);
         let need = |name: &'static str| {
             col(name).ok_or(TrialError::MissingColumn {
                 path: path.into(),
@@ -102,10 +141,15 @@ impl Trial {
         };
         let (ti, pi, zi) = (need("t_s")?, need("pw_us")?, need("z_nm")?);
         let truth = col("truth_nm");
+        let mut lines = LineCounter::new(text);
         let mut rows = Vec::new();
-        for (i, line) in lines {
-            let line_no = i + 1;
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        for record in reader.records() {
+            let fields = record.map_err(csv_error)?;
+            // A spreadsheet's empty rows come out as `,,,`: a blank line, like an empty one.
+            if fields.iter().all(str::is_empty) {
+                continue;
+            }
+            let line_no = lines.line_of(fields.position().map_or(0, |p| p.byte()));
             if fields.len() != header.len() {
                 return Err(TrialError::FieldCount {
                     path: path.into(),
@@ -123,7 +167,7 @@ impl Trial {
                 };
                 let v: f64 = fields[idx]
                     .parse()
-                    .map_err(|_| bad(format!("'{}' is not a number", fields[idx])))?;
+                    .map_err(|_| bad(format!("'{}' is not a number", &fields[idx])))?;
                 if v.is_finite() {
                     Ok(v)
                 } else {
@@ -140,15 +184,23 @@ impl Trial {
                 });
             }
             let t_s = num(ti, "t_s")?;
-            if let Some(previous) = rows.last().map(|r: &Row| r.t_s)
-                && t_s <= previous
-            {
-                return Err(TrialError::TimeOrder {
-                    path: path.into(),
-                    line: line_no,
-                    t_s,
-                    previous,
-                });
+            if let Some(previous) = rows.last().map(|r: &Row| r.t_s) {
+                if t_s <= previous {
+                    return Err(TrialError::TimeOrder {
+                        path: path.into(),
+                        line: line_no,
+                        t_s,
+                        previous,
+                    });
+                }
+                if ((t_s - previous) - TICK_S).abs() > TICK_TOLERANCE * TICK_S {
+                    return Err(TrialError::TickInterval {
+                        path: path.into(),
+                        line: line_no,
+                        t_s,
+                        previous,
+                    });
+                }
             }
             rows.push(Row {
                 t_s,
@@ -239,6 +291,43 @@ impl Trial {
     }
 }
 
+/// Line numbers as an editor or a spreadsheet counts them. The csv crate's own
+/// `Position::line` is where the reader stood when it began a record, before the empty lines it
+/// skips; the record's first byte is past those (csv-core skips only lines with nothing on
+/// them), so its line is one plus the newlines before that byte.
+struct LineCounter<'a> {
+    text: &'a [u8],
+    /// Byte up to which newlines have been counted, and the line there.
+    byte: usize,
+    line: usize,
+}
+
+impl<'a> LineCounter<'a> {
+    fn new(text: &'a str) -> Self {
+        Self {
+            text: text.as_bytes(),
+            byte: 0,
+            line: 1,
+        }
+    }
+
+    /// The line of the record whose reading began at `start` (bytes; records come in order).
+    fn line_of(&mut self, start: u64) -> usize {
+        let start = (start as usize).clamp(self.byte, self.text.len());
+        let first = start
+            + self.text[start..]
+                .iter()
+                .take_while(|&&b| b == b'\r' || b == b'\n')
+                .count();
+        self.line += self.text[self.byte..first]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count();
+        self.byte = first;
+        self.line
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -302,6 +391,92 @@ mod tests {
                 "{text:?}: '{err}' does not say '{expected}'"
             );
         }
+    }
+
+    /// LibreOffice Calc's "Text CSV" (text cells quoted, LF, numbers as shown, the sheet's empty
+    /// formatted rows as rows of empty fields) and Excel's "CSV UTF-8" (a byte-order mark, CRLF,
+    /// empty lines at the end).
+    #[test]
+    fn spreadsheet_exports_load() {
+        let libreoffice = "\"t_s\",\"pw_us\",\"z_nm\",\"truth_nm\"\n0,0,0.012,0\n0.01,15,0.02,\n0.02,30,0.5,0.4\n,,,\n,,,\n";
+        let excel = "\u{feff}t_s,pw_us,z_nm,truth_nm\r\n0,0,0.012,0\r\n0.01,15,0.02,\r\n0.02,30,0.5,0.4\r\n\r\n\r\n";
+        // Every field quoted, spaces inside the quotes, columns in another order.
+        let quoted = "\u{feff}\"z_nm\",\"t_s\",\"pw_us\",\"truth_nm\"\r\n\" 0.012\",\"0\",\"0\",\"0\"\r\n\"0.02\",\"0.01\",\"15\",\"\"\r\n\"0.5\",\"0.02\",\"30\",\"0.4\"\r\n";
+        let expected = [
+            (0.0, 0.0, 0.012, Some(0.0)),
+            (0.01, 15.0, 0.02, None),
+            (0.02, 30.0, 0.5, Some(0.4)),
+        ];
+        for text in [libreoffice, excel, quoted] {
+            let t = parse(text).unwrap_or_else(|e| panic!("{text:?}: {e}"));
+            let got: Vec<_> = t
+                .rows
+                .iter()
+                .map(|r| (r.t_s, r.pw_us, r.z_nm, r.truth_nm))
+                .collect();
+            assert_eq!(got, expected, "{text:?}");
+        }
+    }
+
+    #[test]
+    fn errors_in_a_spreadsheet_export_name_the_line_a_spreadsheet_shows() {
+        // The byte-order mark and CRLF do not shift the count: the bad row is row 4.
+        let text = "\u{feff}\"t_s\",\"pw_us\",\"z_nm\"\r\n0,0,0\r\n0.01,0,0\r\n0.02,\"x\",0\r\n";
+        let err = parse(text).unwrap_err().to_string();
+        assert!(
+            err.contains("line 4: column `pw_us`: 'x' is not a number"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn rows_must_be_one_tick_apart() {
+        // Within 1 % of 10 ms: what a float CSV's rounding needs.
+        let ok = "t_s,pw_us,z_nm\n100.0,0,0\n100.0100999,0,0\n100.0200,0,0\n100.0299001,0,0\n";
+        assert_eq!(parse(ok).unwrap().rows.len(), 4);
+        // Times stored as 32-bit floats (600 to 610 s, steps of 61 us): still within.
+        let f32_times: String = (0..1000)
+            .map(|k| format!("{},0,0\n", f64::from((600.0 + k as f64 * 0.01) as f32)))
+            .collect();
+        assert_eq!(
+            parse(&format!("t_s,pw_us,z_nm\n{f32_times}"))
+                .unwrap()
+                .rows
+                .len(),
+            1000
+        );
+        let cases = [
+            // A dropped sample.
+            ("t_s,pw_us,z_nm\n0,0,0\n0.01,0,0\n0.03,0,0\n", 4, 0.03, 0.01),
+            // 200 Hz.
+            ("t_s,pw_us,z_nm\n0,0,0\n0.005,0,0\n", 3, 0.005, 0.0),
+            // Just past the tolerance, with a blank line before it.
+            ("t_s,pw_us,z_nm\n0,0,0\n\n0.010101,0,0\n", 4, 0.010101, 0.0),
+            // Milliseconds instead of seconds.
+            ("t_s,pw_us,z_nm\n0,0,0\n10,0,0\n", 3, 10.0, 0.0),
+        ];
+        for (text, line, t, prev) in cases {
+            match parse(text) {
+                Err(TrialError::TickInterval {
+                    line: l,
+                    t_s,
+                    previous,
+                    ..
+                }) => {
+                    assert_eq!((l, t_s, previous), (line, t, prev), "{text:?}");
+                }
+                other => panic!("{text:?}: {other:?}"),
+            }
+        }
+        let err = parse("t_s,pw_us,z_nm\n0,0,0\n0.01,0,0\n0.03,0,0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains(
+                "line 4: column `t_s`: 0.03 s is 20.000 ms after the previous row's 0.01 s; rows must be 10 ms apart"
+            ),
+            "{err}"
+        );
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! Property tests of `Trial::from_csv`: generated trials survive `to_csv` and `from_csv` bit for
 //! bit (with and without truth, with rows of unknown truth); text of CSV-like pieces (quotes,
 //! blank lines, NaN, stray commas) never panics the parser, and whatever it accepts has finite
-//! values and strictly increasing times.
+//! values and strictly increasing times; a time that does not increase, or increases by more or
+//! less than one tick, is refused naming its line.
 //!
 //! proptest draws from its own generator, seeded here with a fixed value (no failure files
 //! written): every run checks the same cases.
@@ -29,11 +30,12 @@ fn finite() -> impl Strategy<Value = f64> {
         .prop_filter("finite", |v| v.is_finite())
 }
 
-/// A trial of 1-200 rows: times strictly increasing from any start by any positive steps,
-/// pulse widths >= 0, truth on every row, none, or some.
+/// A trial of 1-200 rows: times from any start, one tick (10 ms) apart with the jitter the
+/// reader allows (under 1 %), pulse widths >= 0, truth on every row, none, or some.
 fn any_trial() -> impl Strategy<Value = Trial> {
     let row = (
-        prop_oneof![Just(0.01f64), 1e-9f64..1e3],
+        // 0.9 % at most: |t| < 1.3e6 adds well under 1e-9 s of rounding to each step.
+        prop_oneof![Just(0.01f64), 0.00991f64..0.01009],
         prop_oneof![Just(0.0f64), 0.0f64..500.0, finite().prop_map(f64::abs)],
         finite(),
         proptest::option::of(finite()),
@@ -135,6 +137,27 @@ proptest! {
         }
         match parse(&text) {
             Err(TrialError::TimeOrder { line, .. }) => prop_assert_eq!(line, bad + 2),
+            other => prop_assert!(false, "{:?}", other.map(|t| t.rows.len())),
+        }
+    }
+
+    #[test]
+    fn a_step_other_than_one_tick_is_refused_naming_its_line(
+        n in 2usize..50,
+        bad in 1usize..50,
+        // Half a tick to a hundred ticks, at least 1.01 % away from one tick.
+        step in prop_oneof![0.005f64..0.0098989, 0.0101011f64..1.0],
+    ) {
+        let bad = bad % n;
+        prop_assume!(bad > 0);
+        let mut text = String::from("t_s,pw_us,z_nm\n");
+        let mut t = 0.0;
+        for k in 0..n {
+            t += if k == 0 { 0.0 } else if k == bad { step } else { 0.01 };
+            text.push_str(&format!("{t},0,0\n"));
+        }
+        match parse(&text) {
+            Err(TrialError::TickInterval { line, .. }) => prop_assert_eq!(line, bad + 2),
             other => prop_assert!(false, "{:?}", other.map(|t| t.rows.len())),
         }
     }
