@@ -5,6 +5,9 @@
 //!
 //! `fes-bench assist`: the assist controller in closed loop on the virtual subject, fatigue-managed
 //! against fixed share (see `assist.rs`).
+//!
+//! The timed runs (`latency`, `soak`) show a progress bar on stderr when it is a terminal
+//! (`progress.rs`).
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode};
@@ -29,6 +32,7 @@ use fes_tests::{Namespace, read_recording};
 mod assist;
 mod chain;
 mod link;
+mod progress;
 mod soak;
 
 #[derive(Debug, Parser)]
@@ -306,7 +310,15 @@ fn run_baseline(
     }
     let a = nodes.pop().unwrap();
     let mut a = a;
-    let st = a.0.wait()?;
+    let bar = progress::Timed::stderr(
+        format!(
+            "baseline: {ticks} ticks at {:.0} Hz",
+            1e9 / wall_tick_ns.max(1) as f64
+        ),
+        ticks as f64 * wall_tick_ns as f64 * 1e-9,
+    );
+    let st = bar.wait(&mut a.0)?;
+    drop(bar);
     anyhow::ensure!(st.success(), "baseline node a failed: {st}");
     for n in nodes.iter_mut().rev() {
         terminate(n)?;
@@ -360,7 +372,7 @@ fn run_pipeline(
         .parent()
         .context("fes-bench has no directory")?
         .join("fes-launch");
-    let st = Command::new(&launch)
+    let mut session = Command::new(&launch)
         .args([
             "--config",
             config.to_str().unwrap(),
@@ -373,8 +385,11 @@ fn run_pipeline(
         // The session stops if the benchmark dies (PR_SET_PDEATHSIG in the launcher).
         .env(SUPERVISOR_ENV, std::process::id().to_string())
         .stdout(std::process::Stdio::null())
-        .status()
+        .spawn()
         .with_context(|| format!("run {}", launch.display()))?;
+    let bar = progress::Timed::stderr(format!("pipeline: {duration} s at {rate} Hz"), duration);
+    let st = bar.wait(&mut session)?;
+    drop(bar);
     anyhow::ensure!(st.success(), "the pipeline run failed: {st}");
     let mcap = std::fs::read_dir(out)?
         .flatten()

@@ -73,9 +73,14 @@ pub fn run(
             .context("start fes-launch")?,
     );
     let start = Instant::now();
+    let bar = crate::progress::Timed::stderr(
+        format!("soak: {duration_s} s, time scale {time_scale}"),
+        duration_s,
+    );
     let mut rows = Vec::new();
     let mut next = start;
     let status = loop {
+        bar.tick();
         if let Some(st) = launch.0.try_wait()? {
             break st;
         }

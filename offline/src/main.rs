@@ -2,7 +2,6 @@
 //! paper's protocol; `evaluate` runs an estimator on a trial the paper's way (Monte Carlo,
 //! Table 1). Both run the processes' own pure cores.
 
-use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -10,6 +9,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 
 use fes_offline::evaluate::{Kind, Options, evaluate};
+use fes_offline::progress::RunsProgress;
 use fes_offline::simulate::{simulate, to_csv};
 use fes_offline::trial::Trial;
 use fes_shared::config::Config;
@@ -102,17 +102,10 @@ fn run(args: Args) -> anyhow::Result<()> {
                 threads: threads
                     .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
             };
-            let show = std::io::stderr().is_terminal();
-            let progress = move |done: usize, total: usize| {
-                if show && (done == total || done % (total / 100).max(1) == 0) {
-                    eprint!("\r{done}/{total} runs");
-                    if done == total {
-                        eprintln!();
-                    }
-                    let _ = std::io::stderr().flush();
-                }
-            };
-            let report = evaluate(&trial, &opts, &progress)?;
+            let progress = RunsProgress::stderr("evaluate");
+            let report = evaluate(&trial, &opts, &|done, total| progress.run_done(done, total));
+            progress.finish();
+            let report = report?;
             if json {
                 println!("{}", serde_json::to_string(&report)?);
             } else {
