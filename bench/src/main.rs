@@ -37,12 +37,15 @@ mod soak;
 
 #[derive(Debug, Parser)]
 #[command(
-    version,
+    version = fes_about::VERSION,
+    args_conflicts_with_subcommands = true,
     about = "Benchmarks of the FES system: pipeline latency beside a raw iceoryx2 baseline, the assist controller in closed loop, the serial link beside a raw pty echo"
 )]
 struct Args {
     #[command(subcommand)]
-    command: Cmd,
+    command: Option<Cmd>,
+    #[command(flatten)]
+    docs: fes_about::Docs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -673,7 +676,14 @@ fn soak_benchmark(
 }
 
 fn main() -> ExitCode {
-    let result = match Args::parse().command {
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    let Some(command) = args.command else {
+        return fes_about::missing_subcommand::<Args>();
+    };
+    let result = match command {
         Cmd::Latency {
             duration,
             rate,

@@ -12,7 +12,7 @@ use fes_shared::messages::{Calibration, Estimate};
 use fes_tests::{Launch, Namespace, bin_dir, exclusive, write_config};
 
 /// Every program a user runs (the processes too: a lab member may start one by hand).
-const PROGRAMS: [&str; 7] = [
+const PROGRAMS: [&str; 9] = [
     "fes-launch",
     "fes-acquisition",
     "fes-estimator",
@@ -20,6 +20,8 @@ const PROGRAMS: [&str; 7] = [
     "fes-recorder",
     "fes-live",
     "fes-board-sim",
+    "fes-offline",
+    "fes-bench",
 ];
 
 fn run(program: &str, args: &[&str]) -> Output {

@@ -344,3 +344,29 @@ fn the_closure_follows_features() {
     assert!(m.closure("fes-runtime").contains("iceoryx2"));
     assert!(m.closure("fes-board-sim").contains("fes-subject"));
 }
+
+/// fes-about's build script reruns on every commit (the revision it records changes), and all
+/// that depends on it is rebuilt then: only programs may, never a library that the tests or
+/// the processes link (docs/design.md, "Layers").
+#[test]
+fn no_library_reaches_the_revision_of_the_build() {
+    let m = Metadata::load();
+    let libraries = [
+        "fes-tests",
+        "fes-offline",
+        "fes-runtime",
+        "fes-recording",
+        "fes-report",
+        "fes-serial",
+    ];
+    for lib in libraries.iter().chain(PURE) {
+        assert!(
+            !m.closure(lib).contains("fes-about"),
+            "{lib} reaches fes-about: every commit would rebuild it and all above it"
+        );
+    }
+    // The rule is not empty: the programs do reach it.
+    for program in ["fes-launch", "fes-offline-cli", "fes-recorder"] {
+        assert!(m.closure(program).contains("fes-about"), "{program}");
+    }
+}

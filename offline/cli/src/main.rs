@@ -16,10 +16,12 @@ use fes_shared::config::Config;
 
 /// Offline tools: trials of the virtual subject, and the Monte Carlo evaluation of an estimator.
 #[derive(Debug, Parser)]
-#[command(version)]
+#[command(name = "fes-offline", version = fes_about::VERSION, args_conflicts_with_subcommands = true)]
 struct Args {
     #[command(subcommand)]
-    command: Cmd,
+    command: Option<Cmd>,
+    #[command(flatten)]
+    docs: fes_about::Docs,
 }
 
 #[derive(Debug, Subcommand)]
@@ -69,8 +71,8 @@ enum Cmd {
     },
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
-    match args.command {
+fn run(command: Cmd) -> anyhow::Result<()> {
+    match command {
         Cmd::Evaluate {
             input,
             runs,
@@ -128,5 +130,12 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
-    fes_runtime::cli::exit_code("fes-offline", run(Args::parse()))
+    let args = Args::parse();
+    if let Some(code) = args.docs.run::<Args>() {
+        return code;
+    }
+    let Some(command) = args.command else {
+        return fes_about::missing_subcommand::<Args>();
+    };
+    fes_runtime::cli::exit_code("fes-offline", run(command))
 }
