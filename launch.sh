@@ -5,17 +5,22 @@
 #        ./launch.sh --board sim|qemu ...   (the pipeline over the serial link, see docs/board.md)
 #        ./launch.sh --live [ADDR] ...      (also serve it to Foxglove, ws://127.0.0.1:8765; README)
 #        ./launch.sh --help
-# Paths given on the command line are relative to the current directory; without --config the
-# repository's config/default.toml is used, and recordings go to ./recordings.
+# Paths given on the command line are relative to the current directory; without --config (or
+# FES_CONFIG) the repository's config/default.toml is used, and recordings go to ./recordings.
+# Exit status as fes-launch's: 0 ok, 1 the session ran and failed, 2 no session (also when this
+# script cannot build or find what the session needs).
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 
 if ! command -v cargo >/dev/null 2>&1; then
     echo "launch.sh: cargo not found; install Rust from https://rustup.rs" >&2
-    exit 1
+    exit 2
 fi
 # cargo rebuilds only what changed; a fresh build takes a few minutes, a check a second.
-cargo build --release --workspace --bins --quiet --manifest-path "$here/Cargo.toml"
+cargo build --release --workspace --bins --quiet --manifest-path "$here/Cargo.toml" || {
+    echo "launch.sh: the build failed; no session" >&2
+    exit 2
+}
 target_dir="${CARGO_TARGET_DIR:-$here/target}"
 
 args=("$@")
@@ -30,7 +35,7 @@ for a in "$@"; do
     [ "$prev" = --board ] && board="$a"
     prev="$a"
 done
-if [ "$has_config" = no ]; then
+if [ "$has_config" = no ] && [ -z "${FES_CONFIG:-}" ]; then
     args=(--config "$here/config/default.toml" "${args[@]}")
 fi
 # --board qemu runs the real firmware: build it (its own workspace, thumbv7em target) and fetch
@@ -38,13 +43,16 @@ fi
 if [ "$board" = qemu ]; then
     if ! rustup target list --installed 2>/dev/null | grep -q thumbv7em-none-eabihf; then
         echo "launch.sh: --board qemu needs the firmware target: rustup target add thumbv7em-none-eabihf" >&2
-        exit 1
+        exit 2
     fi
     # From inside firmware/: its .cargo/config.toml (target, linker script) is read from there.
-    (cd "$here/firmware" && cargo build --release --quiet)
+    (cd "$here/firmware" && cargo build --release --quiet) || {
+        echo "launch.sh: the firmware's build failed; no session" >&2
+        exit 2
+    }
     qemu="$("$here/firmware/qemu/fetch.sh" | tail -n 1)" || {
         echo "launch.sh: QEMU could not be had: $qemu" >&2
-        exit 1
+        exit 2
     }
     args+=(--qemu "$qemu" --firmware "$here/firmware/target/thumbv7em-none-eabihf/release/fes-firmware")
 fi

@@ -19,14 +19,17 @@ pub const VERSION: &str = concat!(
     ")"
 );
 
-/// `--completions SHELL` and `--man DIR`, flattened into a program's arguments.
+/// `--completions SHELL` and `--man DIR`, flattened into a program's arguments. They win over
+/// every other option (not clap's `exclusive`: that would refuse them whenever an option has a
+/// value from the environment, such as `FES_CONFIG`); beside a subcommand they are an error
+/// (`args_conflicts_with_subcommands`).
 #[derive(Debug, Clone, Default, clap::Args)]
 pub struct Docs {
     /// Print this program's shell completion script for SHELL on stdout and exit.
-    #[arg(long, value_name = "SHELL", exclusive = true)]
+    #[arg(long, value_name = "SHELL")]
     pub completions: Option<clap_complete::Shell>,
     /// Write this program's man pages (one more per subcommand) into DIR and exit.
-    #[arg(long, value_name = "DIR", exclusive = true)]
+    #[arg(long, value_name = "DIR")]
     pub man: Option<PathBuf>,
 }
 

@@ -25,7 +25,9 @@ Exit status:
   0  the session ran to its end and every process stopped cleanly
   1  the session ran and failed (a process died or stopped unclean, the board stopped);
      its recording, summary and <session>.json are written
-  2  no session: bad arguments or config, namespace in use, a process that did not start";
+  2  the session never ran: bad arguments or config, namespace in use, a process that could
+     not be started or did not report ready (then what had started is stopped, and its
+     summary and <session>.json say which)";
 
 /// Run one FES session: every process of the pipeline, supervised, recorded, summarised.
 #[derive(Debug, Parser)]

@@ -70,4 +70,12 @@ mod tests {
         assert_eq!(value("Restart"), Some("no"));
         assert!(value("LimitRTPRIO").is_some() && value("LimitMEMLOCK").is_some());
     }
+
+    #[test]
+    fn the_unit_cannot_be_enabled_to_stimulate_at_every_boot() {
+        assert!(
+            !UNIT.lines().any(|l| l.trim() == "[Install]") && value("WantedBy").is_none(),
+            "an [Install] section lets `systemctl enable` start a session at boot"
+        );
+    }
 }

@@ -225,8 +225,9 @@ struct Session<'a> {
     shutdown: Shutdown,
     ipc: Ipc,
     monitor: Monitor,
-    board: Option<Board>,
+    // Fields drop in this order on an early return: the live view, then the board, last.
     live: Option<LiveView>,
+    board: Option<Board>,
     /// A replay ends when acquisition has published the whole file.
     replay: bool,
 }
@@ -280,7 +281,7 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     // Newest first: if any path drops this early, Vec drops front to back, so acquisition is
     // still stopped before the others.
     let mut children: Vec<Managed> = Vec::new();
-    let mut failure = session.start_processes(&bins, &common, &recording, &mut children)?;
+    let mut failure = session.start_processes(&bins, &common, &recording, &mut children);
     let started_all = failure.is_none();
     let start = Instant::now();
     if started_all {
@@ -380,14 +381,15 @@ fn start_live_view(args: &Args, bins: &Path, common: &[String]) -> Option<LiveVi
 
 impl Session<'_> {
     /// Starts the processes in [`START_ORDER`], each once the one before reported ready. The
-    /// reason when one did not start or report ready; Err only when one could not be spawned.
+    /// reason when one could not be started or did not report ready (the session then stops
+    /// what runs and writes its summary, as after any failure).
     fn start_processes(
         &mut self,
         bins: &Path,
         common: &[String],
         recording: &Path,
         children: &mut Vec<Managed>,
-    ) -> anyhow::Result<Option<String>> {
+    ) -> Option<String> {
         for p in START_ORDER {
             let mut argv = common.to_vec();
             match p {
@@ -398,15 +400,18 @@ impl Session<'_> {
                 Process::Estimator => argv.splice(0..0, ["live".to_string()]).for_each(drop),
                 _ => {}
             }
-            let mut child = Managed::spawn(bins, p, &argv)?;
+            let mut child = match Managed::spawn(bins, p, &argv) {
+                Ok(c) => c,
+                Err(e) => return Some(format!("start-up failed: {e:#}")),
+            };
             let ready = wait_ready(&mut self.monitor, &mut child, &self.shutdown);
             info!("{} started (pid {})", p.name(), child.pid());
             children.insert(0, child);
             if let Err(e) = ready {
-                return Ok(Some(format!("start-up failed: {e:#}")));
+                return Some(format!("start-up failed: {e:#}"));
             }
         }
-        Ok(None)
+        None
     }
 
     /// Runs until the duration is over, a stop is requested, a replay is done, or something

@@ -41,6 +41,13 @@ fn text(b: &[u8]) -> String {
 
 #[test]
 fn every_program_says_its_version_and_the_git_revision() {
+    let head = Command::new("git")
+        .args(["rev-parse", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| text(&o.stdout).trim().to_string());
     for p in PROGRAMS {
         let out = run(p, &["--version"]);
         assert!(out.status.success(), "{p} --version: {out:?}");
@@ -49,10 +56,10 @@ fn every_program_says_its_version_and_the_git_revision() {
             .strip_prefix(&format!("{p} {} (git ", env!("CARGO_PKG_VERSION")))
             .unwrap_or_else(|| panic!("{p} --version printed '{line}'"));
         let revision = rest.trim_end().strip_suffix(')').expect("closing )");
-        let hex = revision.trim_end_matches("-dirty");
-        assert!(
-            revision == "unknown"
-                || (hex.len() == 40 && hex.chars().all(|c| c.is_ascii_hexdigit())),
+        // Built from this checkout: its HEAD (the test command builds before it tests).
+        assert_eq!(
+            revision.trim_end_matches("-dirty"),
+            head.as_deref().unwrap_or("unknown"),
             "{p}: revision '{revision}'"
         );
     }
@@ -66,19 +73,29 @@ fn completions_and_man_pages_come_from_each_programs_own_options() {
         let out = run(p, &["--completions", "bash"]);
         assert!(out.status.success(), "{p} --completions bash: {out:?}");
         let script = text(&out.stdout);
+        // bash's registration of the program's completion function, under its name.
+        let registers = format!("complete -F _{} ", p.replace('-', "__"));
         assert!(
-            script.contains(&format!("complete -F _{}", p.replace('-', "__")))
-                || script.contains(p),
+            script
+                .lines()
+                .any(|l| l.trim_start().starts_with(&registers) && l.trim_end().ends_with(p)),
             "{p}: {script}"
         );
         let out = run(p, &["--man", dir.to_str().unwrap()]);
         assert!(out.status.success(), "{p} --man: {out:?}");
         let page = std::fs::read_to_string(dir.join(format!("{p}.1"))).expect("its page");
         assert!(
-            page.starts_with(".ie") || page.contains(&format!(".TH {p} 1")),
+            page.lines().any(|l| l.starts_with(&format!(".TH {p} 1 "))),
             "{p}.1: {page}"
         );
     }
+    // FES_CONFIG (an option's value from the environment) does not get in their way.
+    let out = Command::new(bin_dir().join("fes-launch"))
+        .args(["--completions", "bash"])
+        .env("FES_CONFIG", "/nowhere/lab.toml")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "with FES_CONFIG set: {out:?}");
     // The options a lab user types, and every subcommand with a page of its own.
     let launch = text(&run("fes-launch", &["--completions", "bash"]).stdout);
     for opt in [
@@ -192,6 +209,17 @@ fn fes_config_names_the_config_and_print_config_shows_what_the_session_would_run
     assert_eq!(
         effective.session.namespace, "bench7",
         "the command line's override applied"
+    );
+    // launch.sh leaves FES_CONFIG to fes-launch (it adds the default --config only without it).
+    let out = Command::new(Path::new(env!("CARGO_MANIFEST_DIR")).join("../launch.sh"))
+        .args(["--print-config"])
+        .env("FES_CONFIG", &cfg)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    assert!(
+        text(&out.stdout).contains("subject_id = \"S07\""),
+        "launch.sh ignored FES_CONFIG: {out:?}"
     );
     // --config beats FES_CONFIG.
     let other = write_config(&ns, "other.toml", "[session]\nsubject_id = \"S08\"\n");

@@ -7,7 +7,8 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use fes_recording::reading::SessionLog;
-use fes_shared::messages::estimate_flags;
+use fes_runtime::ipc::{Ipc, Sub};
+use fes_shared::messages::{Process, Sample, Status, estimate_flags};
 use fes_tests::{Launch, Namespace, bin_dir, exclusive, write_config};
 
 /// Ten times real time: the protocol's calibration cycle and a stretch of filtering in ~14 s.
@@ -25,10 +26,13 @@ fn compare(a: &std::path::Path, b: &std::path::Path) -> (bool, String) {
     )
 }
 
-/// Stops the session's recorder (SIGSTOP) for `hold` once acquisition has replayed for a moment,
-/// then lets it go on; checks the replay was still running when it did.
-fn hold_up_the_recorder(launch: &Launch, hold: Duration) {
+/// Stops the session's recorder (SIGSTOP) for `hold` once 2000 replayed samples went out, then
+/// lets it go on. Checks that the replay was held, not finished: at the end of the hold, at most
+/// 1024 samples (acquisition's lead over the recorder) are newer than the last one the recorder
+/// said it had recorded before it stopped, and acquisition still runs.
+fn hold_up_the_recorder(ns: &Namespace, launch: &Launch, hold: Duration) {
     let start = Instant::now();
+    // Subscribe only once the launcher's processes exist: it refuses a namespace in use.
     while launch.child_pid("fes-acquisition").is_none() {
         assert!(
             start.elapsed() < Duration::from_secs(60),
@@ -36,13 +40,47 @@ fn hold_up_the_recorder(launch: &Launch, hold: Duration) {
         );
         std::thread::sleep(Duration::from_millis(5));
     }
-    std::thread::sleep(Duration::from_millis(300));
+    let ipc = Ipc::open("replay_probe", &ns.name).unwrap();
+    let samples: Sub<Sample> = ipc.polled_subscriber().unwrap();
+    let statuses: Sub<Status> = ipc.polled_subscriber().unwrap();
+    let mut published: Vec<u64> = Vec::new();
+    let mut recorded_ns = 0;
+    let listen = |published: &mut Vec<u64>, recorded_ns: &mut u64| {
+        while let Some(s) = samples.try_recv().unwrap() {
+            published.push(s.t_sample_ns);
+        }
+        while let Some(st) = statuses.try_recv().unwrap() {
+            if st.process == Process::Recorder as u32 {
+                *recorded_ns = (*recorded_ns).max(st.t_sample_ns);
+            }
+        }
+    };
+    while published.len() < 2000 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "only {} replayed samples seen",
+            published.len()
+        );
+        listen(&mut published, &mut recorded_ns);
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let recorder = launch.child_pid("fes-recorder").expect("the recorder runs");
     let stopped = Stopped::new(recorder);
-    std::thread::sleep(hold);
+    let held = Instant::now();
+    while held.elapsed() < hold {
+        listen(&mut published, &mut recorded_ns);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    listen(&mut published, &mut recorded_ns);
+    let ahead = published.iter().filter(|&&t| t > recorded_ns).count();
     assert!(
         launch.child_pid("fes-acquisition").is_some(),
-        "the replay ended while its recorder was stopped"
+        "the replay ended while its recorder was stopped ({} samples seen, {ahead} beyond the recorder)",
+        published.len()
+    );
+    assert!(
+        ahead <= 1024,
+        "{ahead} samples published beyond what the stopped recorder had recorded: the replay did not wait for it"
     );
     drop(stopped);
 }
@@ -161,7 +199,7 @@ fn a_lockstep_replay_reproduces_the_recorded_estimates_bit_for_bit() {
         &config,
         &["--source", &source, "--replay-pace", "lockstep"],
     );
-    hold_up_the_recorder(&replay, Duration::from_secs(4));
+    hold_up_the_recorder(&ns, &replay, Duration::from_secs(4));
     let replay = replay.wait(Duration::from_secs(120));
     assert!(replay.status.success(), "replay failed:\n{}", replay.stderr);
     assert!(
