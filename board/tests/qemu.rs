@@ -194,7 +194,14 @@ fn firmware_under_qemu_stops_stimulation_at_the_link_watchdog() {
                 "FES_REQUIRE_QEMU is set but there is no {what} at {}",
                 p.display()
             );
-            println!("SKIPPED firmware_under_qemu: no {what} at {}", p.display());
+            // Straight to stderr: the harness captures println!, and a skip must be seen.
+            let _ = std::io::Write::write_fmt(
+                &mut std::io::stderr(),
+                format_args!(
+                    "SKIPPED firmware_under_qemu: no {what} at {}\n",
+                    p.display()
+                ),
+            );
             return;
         }
     }

@@ -245,7 +245,11 @@ fn acquisition_killed_on_the_firmware_under_qemu_its_own_watchdog_stops_stimulat
             panic!("FES_REQUIRE_QEMU=1 but {why}")
         }
         Err(why) => {
-            println!("SKIPPED acquisition killed under QEMU: {why}");
+            // Straight to stderr: the harness captures println!, and a skip must be seen.
+            let _ = std::io::Write::write_fmt(
+                &mut std::io::stderr(),
+                format_args!("SKIPPED acquisition killed under QEMU: {why}\n"),
+            );
             return;
         }
     };

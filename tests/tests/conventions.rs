@@ -60,7 +60,8 @@ fn every_program_says_its_version_and_the_git_revision() {
         assert_eq!(
             revision.trim_end_matches("-dirty"),
             head.as_deref().unwrap_or("unknown"),
-            "{p}: revision '{revision}'"
+            "{p} was built from revision '{revision}', not this checkout's HEAD: stale binaries \
+             (`cargo build --release --workspace` first, as the README's test command does)"
         );
     }
 }
@@ -363,8 +364,11 @@ fn the_example_systemd_unit_verifies() {
     )
     .unwrap();
     let Ok(version) = Command::new("systemd-analyze").arg("--version").output() else {
-        println!(
-            "SKIPPED: systemd-analyze not found; the unit's keys are still checked by fes-launch's unit tests"
+        let _ = std::io::Write::write_fmt(
+            &mut std::io::stderr(),
+            format_args!(
+                "SKIPPED: systemd-analyze not found; the unit's keys are still checked by fes-launch's unit tests\n"
+            ),
         );
         return;
     };

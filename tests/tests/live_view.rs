@@ -112,7 +112,11 @@ fn a_foxglove_client_decodes_every_topic_of_a_live_session() {
             panic!("FES_REQUIRE_NODE=1 but {why}")
         }
         Err(why) => {
-            println!("SKIPPED live view with a Foxglove client: {why}");
+            // Straight to stderr: the harness captures println!, and a skip must be seen.
+            let _ = std::io::Write::write_fmt(
+                &mut std::io::stderr(),
+                format_args!("SKIPPED live view with a Foxglove client: {why}\n"),
+            );
             return;
         }
     };

@@ -369,7 +369,11 @@ mod tests {
     #[test]
     fn the_baseline_and_avx2_builds_give_the_same_bits() {
         if Code::detect() != Code::Avx2 {
-            println!("SKIPPED the AVX2 comparison: this processor has no AVX2");
+            // Straight to stderr: the harness captures println!, and a skip must be seen.
+            let _ = std::io::Write::write_fmt(
+                &mut std::io::stderr(),
+                format_args!("SKIPPED the AVX2 comparison: this processor has no AVX2\n"),
+            );
             return;
         }
         for (pdf, hold, n) in [
