@@ -307,14 +307,27 @@ impl<M: Topic> Pub<M> {
     }
 
     /// Stamps `t_publish_ns`, sends, and wakes the listeners. Returns the stamp.
-    pub fn publish(&self, mut msg: M) -> Result<u64, IpcError> {
+    pub fn publish(&self, msg: M) -> Result<u64, IpcError> {
+        let t = self.send(msg)?;
+        // A notify error (for example a missed event deadline) does not mean the message was
+        // lost; the subscriber still receives it on its next wake-up.
+        let _ = self.notifier.notify();
+        Ok(t)
+    }
+
+    /// Stamps and sends like [`Self::publish`] but wakes nobody: what a publisher leaves behind
+    /// when it is killed or preempted between its send and its notify. For the fault tests,
+    /// which prove that a listener that finds such a message only at its timeout stays safe; no
+    /// process calls it.
+    pub fn publish_unannounced(&self, msg: M) -> Result<u64, IpcError> {
+        self.send(msg)
+    }
+
+    fn send(&self, mut msg: M) -> Result<u64, IpcError> {
         let sample = self.port.loan_uninit().map_err(err("loan"))?;
         let t = monotonic_ns();
         msg.set_t_publish_ns(t);
         sample.write_payload(msg).send().map_err(err("send"))?;
-        // A notify error (for example a missed event deadline) does not mean the message was
-        // lost; the subscriber still receives it on its next wake-up.
-        let _ = self.notifier.notify();
         Ok(t)
     }
 

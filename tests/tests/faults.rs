@@ -310,6 +310,82 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
     );
 }
 
+/// Rule 3 when the wake-up never comes. A controller killed or preempted between its send and
+/// its notify (what made the test above fail once in CI: stimulation off 39.8 ms after the kill,
+/// the last command sent 0.0 ms before it) leaves a command that acquisition finds only when its
+/// wait for the answer times out at the tick's deadline. The watchdog must still count from the
+/// command's send, not from that late discovery. The test is the session's controller: it
+/// answers every sample at 100 us until stimulation is steady, then sends one last command
+/// without its wake-up and falls silent, ten times over.
+#[test]
+fn a_last_command_without_its_wake_up_does_not_lengthen_the_watchdog() {
+    let _machine = exclusive();
+    let ns = Namespace::new("unannounced");
+    let config = write_config(&ns, "faults.toml", CONFIG);
+    let probe = StallProbe::start(Duration::from_millis(1));
+    let mut obs = Observer::new(&ns);
+    let ipc = Ipc::open("test_controller", &ns.name).unwrap();
+    let commands = ipc.sole_publisher::<Command>().unwrap();
+    let samples = ipc.subscriber::<Sample>().unwrap();
+    let acquisition = obs.start(Process::Acquisition, &ns, &config);
+    let answer = |s: &Sample| Command {
+        seq: s.seq,
+        t_sample_ns: s.t_sample_ns,
+        pw_us: 100.0,
+        mode: Mode::Protocol as u32,
+        ..Command::default()
+    };
+    let mut checks = Vec::new();
+    for rep in 0..10 {
+        // Re-arm (the streak, the ramp from 0), then five ticks at 100 us.
+        let mut steady = 0;
+        let t_last = 'answering: loop {
+            samples.wait(Duration::from_millis(100)).unwrap();
+            while let Some(s) = samples.try_recv().unwrap() {
+                steady = if s.pw_us == 100.0 { steady + 1 } else { 0 };
+                if steady == 5 {
+                    break 'answering commands.publish_unannounced(answer(&s)).unwrap();
+                }
+                commands.publish(answer(&s)).unwrap();
+            }
+            obs.drain();
+        };
+        let start = Instant::now();
+        let t_off = loop {
+            if let Some(t) = stimulation_off_after(&acquisition.lines(), t_last) {
+                break t;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(5),
+                "rep {rep}: stimulation never stopped"
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        // The late command was applied (it answered its sample), then nothing: the samples
+        // sensed after the stop show none.
+        obs.until(Duration::from_secs(2), "samples after the stop", |o| {
+            o.seen.iter().filter(|s| s.t_sample_ns > t_off).count() >= 10
+        });
+        assert!(
+            obs.seen
+                .iter()
+                .filter(|s| s.t_sample_ns > t_off)
+                .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
+            "rep {rep}: stimulation after the watchdog stop"
+        );
+        checks.push((rep, t_last, t_off));
+        // Drop what came while silent: the next answers are for new samples.
+        while samples.try_recv().unwrap().is_some() {}
+    }
+    let stalls = probe.finish();
+    check_times(
+        "last command without its wake-up",
+        &checks,
+        &stalls,
+        WATCHDOG_NS + SLACK_NS,
+    );
+}
+
 #[test]
 fn killing_the_estimator_holds_fes_at_zero_and_a_restart_rejoins() {
     let _machine = exclusive();

@@ -417,6 +417,18 @@ impl Interlock {
         }))
     }
 
+    /// When a valid command was sent, for the watchdog: its publish stamp (the controller's,
+    /// on the same monotonic clock), but no earlier than the sample it answers was sensed and no
+    /// later than now. Counting from the moment the loop *noticed* the command instead would
+    /// let a wake-up that never came (a controller killed or preempted between its send and
+    /// its notify: the loop then finds the command only at the tick's deadline) lengthen the
+    /// watchdog by up to a tick. A wrong stamp can only shorten it.
+    fn sent_at(t: &Tick) -> u64 {
+        t.answer.map_or(t.now_ns, |a| {
+            a.command.t_publish_ns.max(t.sample_t_ns).min(t.now_ns)
+        })
+    }
+
     /// One tick's verdict: what may be applied until the next.
     pub fn step(&mut self, t: Tick) -> Verdict {
         let dt = self.advance_clock(t.now_ns);
@@ -427,7 +439,7 @@ impl Interlock {
             .is_some_and(|v| t.now_ns.saturating_sub(v) > self.limits.watchdog_ns);
         let mut fault = match self.vet(&t) {
             Ok(Some(drive)) => {
-                self.last_valid_ns = Some(t.now_ns);
+                self.last_valid_ns = Some(Self::sent_at(&t));
                 self.valid_streak = self.valid_streak.saturating_add(1);
                 self.requested = drive;
                 None
@@ -733,6 +745,64 @@ mod tests {
         let v = step(&mut il, t + 35 * MS + resume * 10 * MS, Some(cmd(200.0)));
         assert_eq!(v.reason, Reason::None);
         assert_eq!(v.drive.pw_us, limits().slew_up_us_per_10ms);
+    }
+
+    /// A controller killed (or preempted) between its send and its notify leaves a command the
+    /// loop finds only at the tick's deadline, ~10 ms after it was sent (seen in CI: stimulation
+    /// off 39.8 ms after the kill, with a 30 ms watchdog). The watchdog counts from the send.
+    #[test]
+    fn rule3_the_watchdog_counts_from_when_the_command_was_sent_not_when_it_was_noticed() {
+        let (mut il, t) = stimulating(200.0);
+        let sensed = t + 10 * MS;
+        let sent = sensed + MS / 2;
+        let noticed = sensed + 9 * MS + 800_000;
+        let v = il.step(Tick {
+            now_ns: noticed,
+            sample_t_ns: sensed,
+            answer: Some(Answer {
+                command: &Command {
+                    t_sample_ns: sensed,
+                    t_publish_ns: sent,
+                    ..cmd(200.0)
+                },
+                publisher: CONTROLLER,
+            }),
+            reading: &ok_reading(),
+        });
+        assert_eq!((v.drive.pw_us, v.reason), (200.0, Reason::None));
+        assert_eq!(il.watchdog_expiry_ns(), Some(sent + limits().watchdog_ns));
+        // Nothing after it: the tick 30 ms after the send (and before 30 ms after the notice)
+        // stops stimulation.
+        let v = step(&mut il, sent + limits().watchdog_ns + MS, None);
+        assert_eq!((v.drive.pw_us, v.reason), (0.0, Reason::Watchdog));
+    }
+
+    /// A publish stamp can only shorten the watchdog: one from before the sample it answers
+    /// counts from the sample, one from the future counts from now.
+    #[test]
+    fn rule3_a_wrong_publish_stamp_never_lengthens_the_watchdog() {
+        for (stamp, counted_from) in [(0, 10 * MS), (u64::MAX, 12 * MS)] {
+            let (mut il, t) = stimulating(200.0);
+            let command = Command {
+                t_sample_ns: t + 10 * MS,
+                t_publish_ns: stamp,
+                ..cmd(200.0)
+            };
+            il.step(Tick {
+                now_ns: t + 12 * MS,
+                sample_t_ns: t + 10 * MS,
+                answer: Some(Answer {
+                    command: &command,
+                    publisher: CONTROLLER,
+                }),
+                reading: &ok_reading(),
+            });
+            assert_eq!(
+                il.watchdog_expiry_ns(),
+                Some(t + counted_from + limits().watchdog_ns),
+                "stamp {stamp}"
+            );
+        }
     }
 
     /// The loop stops stimulation the moment the watchdog expires inside a tick; the interlock
