@@ -1,9 +1,12 @@
 //! What every `fes-*` program says about itself: `--version` with the git revision it was built
 //! from, and its shell completions and man pages, generated from the same clap definitions as
-//! its `--help` so that they can never disagree with it.
+//! its `--help` so that they can never disagree with it; and the progress bars of the programs
+//! that run long ([`progress`]).
 //!
 //! Only programs depend on this crate, never a library: its build script reruns on every commit
 //! (HEAD and the index change), and whatever depends on it is rebuilt then.
+
+pub mod progress;
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

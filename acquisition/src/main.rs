@@ -35,7 +35,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let device: Box<dyn Device> = match &cfg.device.source {
         // A replay republishes recorded samples: no device, nothing is stimulated.
         Source::Replay(_) => return replay::run(cfg, &rt, &started.shutdown),
-        Source::Virtual => Box::new(VirtualSubject::new(&cfg.subject.params(), cfg.session.seed)),
+        Source::Virtual => Box::new(VirtualSubject::new(&cfg.subject, cfg.session.seed)),
         Source::Serial => Box::new(SerialDevice::open(&cfg.device.serial)?),
     };
     tick_loop::run(cfg, device, &rt, &started.shutdown)

@@ -70,6 +70,29 @@ impl Pace {
         self.t0 + i * self.period
     }
 
+    /// Books sample `i` (recorded as `seq`, published at `wake`) and its command, which arrived
+    /// at `arrived` or not at all: a miss unless it came before the next sample was due (in
+    /// lock-step nothing is due, only a command that never came is a miss).
+    fn book(
+        &mut self,
+        i: u64,
+        seq: u64,
+        wake: u64,
+        arrived: Option<u64>,
+        counters: &mut Counters,
+        latency: &mut Latency,
+    ) {
+        let missed = arrived.is_none_or(|t| !self.lockstep && t > self.scheduled(i + 1));
+        counters.deadline_misses += u64::from(missed);
+        self.last_latency_ns = arrived.map_or(0, |t| t - wake);
+        if arrived.is_some() {
+            latency.record(Hop::EndToEnd, self.last_latency_ns);
+        }
+        counters.seq = seq;
+        counters.t_sample_ns = wake;
+        counters.ticks += 1;
+    }
+
     /// Publishes replayed sample `i` at its time with this run's stamps; returns its wake time.
     fn publish(
         &self,
@@ -211,7 +234,8 @@ fn publish_final(log: &SessionLog, samples: &Pub<Sample>) -> anyhow::Result<()> 
     Ok(())
 }
 
-pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+/// The recording `cfg` names, read whole; it must hold samples.
+fn load(cfg: &Config) -> anyhow::Result<(&std::path::Path, SessionLog)> {
     let file = cfg
         .device
         .replay_file()
@@ -223,6 +247,11 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
         file.display()
     );
     warn_if_config_differs(cfg, &log);
+    Ok((file, log))
+}
+
+pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<()> {
+    let (file, log) = load(cfg)?;
 
     let ipc = Ipc::open("acquisition", &cfg.session.namespace)?.with_wake(
         fes_runtime::ipc::Wake::from_config(&cfg.rt, cfg.device.wall_tick_ns()),
@@ -273,15 +302,14 @@ pub fn run(cfg: &Config, rt: &RtReport, shutdown: &Shutdown) -> anyhow::Result<(
             gate.published(i, wake);
         }
         let arrived = pace.wait_command(i as u64, recorded.seq, wake, &commands, shutdown)?;
-        let missed = arrived.is_none_or(|t| !pace.lockstep && t > pace.scheduled(i as u64 + 1));
-        counters.deadline_misses += u64::from(missed);
-        pace.last_latency_ns = arrived.map_or(0, |t| t - wake);
-        if arrived.is_some() {
-            latency.record(Hop::EndToEnd, pace.last_latency_ns);
-        }
-        counters.seq = recorded.seq;
-        counters.t_sample_ns = wake;
-        counters.ticks += 1;
+        pace.book(
+            i as u64,
+            recorded.seq,
+            wake,
+            arrived,
+            &mut counters,
+            &mut latency,
+        );
         status.tick(monotonic_ns(), &counters, &latency)?;
     }
     if !shutdown.requested() {

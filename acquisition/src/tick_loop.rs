@@ -8,7 +8,7 @@ use std::time::Duration;
 use anyhow::Context;
 use tracing::{info, warn};
 
-use fes_acquisition_core::device::{Device, Drive};
+use fes_acquisition_core::device::{Device, DeviceError, Drive};
 use fes_acquisition_core::interlock::PublisherId;
 use fes_acquisition_core::tick::{Received, TickCore};
 use fes_runtime::clock::{monotonic_ns, sleep_until};
@@ -36,6 +36,25 @@ struct Ports<'a> {
     status: StatusReporter,
     latency: Latency,
     counters: Counters,
+    /// The last drive the loop applied stimulated.
+    stimulating: bool,
+}
+
+impl Ports<'_> {
+    /// Applies `drive` to the device. When it turns stimulation off, the moment (after the
+    /// write) goes into the counters' `stim_off_ns` and a status goes out at once: whoever
+    /// times a stop reads it there, not in the log.
+    fn apply(&mut self, device: &mut dyn Device, drive: Drive) -> Result<(), DeviceError> {
+        device.apply(drive)?;
+        let was = std::mem::replace(&mut self.stimulating, drive.pw_us > 0.0);
+        if was && !self.stimulating {
+            self.counters.stim_off_ns = monotonic_ns();
+            if let Err(e) = self.status.now(&self.counters, &self.latency) {
+                warn!("could not publish the status of a stop: {e}");
+            }
+        }
+        Ok(())
+    }
 }
 
 pub fn run(
@@ -64,12 +83,13 @@ pub fn run(
         status,
         latency: Latency::new(),
         counters: Counters::default(),
+        stimulating: false,
     };
     let mut core = TickCore::new(cfg, device.simulated());
 
     // Nothing is applied before the first valid commands arm the interlock.
-    device
-        .apply(Drive::default())
+    ports
+        .apply(device.as_mut(), Drive::default())
         .context("device: initial safe state")?;
     ports.status.ready(&ports.counters, &ports.latency)?;
     info!(
@@ -85,7 +105,7 @@ pub fn run(
         tick_until_stopped(cfg, &mut core, device.as_mut(), &mut ports, shutdown)
     }));
 
-    let (off, final_sent, stopped_at) = stop_stimulation(&mut core, device.as_mut(), &ports);
+    let (off, final_sent, stopped_at) = stop_stimulation(&mut core, device.as_mut(), &mut ports);
     let result = match result {
         Ok(r) => r,
         Err(panic) => {
@@ -121,13 +141,13 @@ pub fn run(
 fn stop_stimulation(
     core: &mut TickCore,
     device: &mut dyn Device,
-    ports: &Ports,
+    ports: &mut Ports,
 ) -> (
-    Result<(), fes_acquisition_core::device::DeviceError>,
+    Result<(), DeviceError>,
     Result<u64, fes_runtime::ipc::IpcError>,
     u64,
 ) {
-    let off = device.apply(core.shutdown());
+    let off = ports.apply(device, core.shutdown());
     // A board also gets its explicit STOP; its own watchdog covers a failure of this one.
     if let Err(e) = device.stop() {
         warn!("device stop after the shutdown drive: {e}");
@@ -179,8 +199,8 @@ fn tick_until_stopped(
         };
         let (sample, stop) = core.sense(k, wake, &reading);
         if let Some(drive) = stop {
-            device
-                .apply(drive)
+            ports
+                .apply(device, drive)
                 .context("device: stop on sensor fault")?;
         }
         let t_pub = ports.samples.publish(sample)?;
@@ -200,8 +220,8 @@ fn tick_until_stopped(
         }
         let now = monotonic_ns();
         let settled = core.settle(now, deadline, received.as_ref(), &reading);
-        device
-            .apply(settled.verdict.drive)
+        ports
+            .apply(device, settled.verdict.drive)
             .context("device write")?;
         report_tick(core, device, ports, &settled, k, wake, now)?;
     }
@@ -254,7 +274,7 @@ fn wait_settling_watchdog(
     cfg: &Config,
     core: &mut TickCore,
     device: &mut dyn Device,
-    ports: &Ports,
+    ports: &mut Ports,
     k: u64,
     until_ns: u64,
 ) -> anyhow::Result<Option<Received>> {
@@ -263,7 +283,9 @@ fn wait_settling_watchdog(
             return Ok(Some(r));
         }
         let (drive, _) = core.watchdog_stop(monotonic_ns());
-        device.apply(drive).context("device: stop on watchdog")?;
+        ports
+            .apply(device, drive)
+            .context("device: stop on watchdog")?;
         warn!(
             "stimulation off at t_mono_ns={}: no valid command for {} ms (tick {k})",
             monotonic_ns(),

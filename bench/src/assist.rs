@@ -14,14 +14,16 @@ use std::path::Path;
 use anyhow::{Context, bail};
 use serde::Serialize;
 
-use fes_acquisition_core::device::Device;
+use fes_acquisition_core::device::{Device, Reading};
+use fes_acquisition_core::interlock::Verdict;
 use fes_acquisition_core::tick::{Received, TickCore};
 use fes_acquisition_core::virtual_subject::VirtualSubject;
+use fes_controller_core::assist::Assist;
 use fes_controller_core::control::{Controller, Plan};
 use fes_estimator_core::fit::fit_logistic;
 use fes_estimator_core::session::EstimatorSession;
 use fes_shared::config::{Config, ControllerMode, TICK_NS, TICK_S};
-use fes_shared::messages::{Calibration, Estimate, Mode, Sample, sample_flags};
+use fes_shared::messages::{Calibration, Command, Estimate, Mode, Sample, sample_flags};
 
 /// Pulse width and length of the capacity test of the subject's true fatigue (DESIGN.md's check).
 const TEST_PW_US: f64 = 300.0;
@@ -122,142 +124,206 @@ fn to_csv(rows: &[Row]) -> String {
     out
 }
 
-/// Runs calibration plus `exercise_s` of assist with `cfg` (its `[assist]` decides managed or
-/// fixed share); appends every exercise tick to `rows`.
-fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyhow::Result<Outcome> {
-    let mut cfg = cfg.clone();
-    cfg.controller.mode = ControllerMode::Assist;
-    cfg.validate().context("assist evaluation config")?;
-    let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
-    let fresh = subject.muscle().test_force_n(TEST_PW_US, TEST_S);
-    let mut estimator = EstimatorSession::new(&cfg);
-    let mut controller = Controller::new(Plan::from_config(&cfg));
-    // Acquisition's own tick core: the same Sample and the same interlock as the live loop.
-    let mut core = TickCore::new(&cfg, true);
+/// The pipeline's processes in one thread: the subject is read, acquisition's core makes the
+/// sample, the estimator and the controller answer it, the interlock settles the command and the
+/// subject takes the drive.
+struct Pipeline {
+    subject: VirtualSubject,
+    core: TickCore,
+    estimator: EstimatorSession,
+    controller: Controller,
+}
 
-    let mut start: Option<u64> = None;
-    let exercise_ticks = (exercise_s / TICK_S).round() as u64;
-    // Needed torque of the last command, judged when its period is over.
-    let mut pending: Option<f64> = None;
-    let (mut sq_err, mut sq_angle, mut n) = (0.0, 0.0, 0u64);
-    let (mut peak, mut max_motor) = (0.0f64, 0.0f64);
-    let (mut fes_sum, mut needed_sum) = (0.0, 0.0);
-    let (mut stim_ticks, mut forced_ticks) = (0u64, 0u64);
-    let mut minutes: Vec<(f64, u64)> = Vec::new();
-    let mut min_capacity = f64::INFINITY;
-
-    for k in 0u64.. {
-        let r = subject.read().context("virtual subject")?;
-        if let Some(needed) = pending.take() {
-            // What the last command's period delivered, against what it needed.
-            let delivered = r.tau_fes_true_nm + subject.sea_torque_nm();
-            sq_err += (needed - delivered).powi(2);
-            n += 1;
-            fes_sum += r.tau_fes_true_nm;
-            needed_sum += needed;
-            if let Some(row) = rows.last_mut() {
-                row.delivered_nm = delivered;
-                row.fes_true_nm = r.tau_fes_true_nm;
-            }
-        }
-        if let Some(s0) = start
-            && k >= s0 + exercise_ticks
-        {
-            break;
-        }
-        if start.is_none() && k as f64 * TICK_S > CALIBRATION_LIMIT_S {
-            bail!("{label}: no calibration within {CALIBRATION_LIMIT_S} s");
-        }
-        let (sample, stop) = core.sense(k, k * TICK_NS, &r);
+impl Pipeline {
+    /// Tick `k` on reading `r`: the controller's command and the interlock's verdict on it.
+    fn tick(&mut self, k: u64, r: &Reading) -> anyhow::Result<(Command, Verdict)> {
+        let (sample, stop) = self.core.sense(k, k * TICK_NS, r);
         if let Some(drive) = stop {
-            subject.apply(drive).context("virtual subject")?;
+            self.subject.apply(drive).context("virtual subject")?;
         }
-        let (estimate, calibration) = estimate(&mut estimator, &sample)?;
+        let (estimate, calibration) = estimate(&mut self.estimator, &sample)?;
         if let Some(c) = calibration {
-            controller.calibrated(&c);
+            self.controller.calibrated(&c);
         }
-        let cmd = controller.step(&sample, Some(&estimate));
+        let cmd = self.controller.step(&sample, Some(&estimate));
         let now = k * TICK_NS + TICK_NS / 2;
         let received = Received {
             command: cmd,
             publisher: 1,
             arrived_ns: now,
         };
-        let verdict = core
-            .settle(now, (k + 1) * TICK_NS, Some(&received), &r)
+        let verdict = self
+            .core
+            .settle(now, (k + 1) * TICK_NS, Some(&received), r)
             .verdict;
-        subject.apply(verdict.drive).context("virtual subject")?;
-        let applied = verdict.drive;
+        self.subject
+            .apply(verdict.drive)
+            .context("virtual subject")?;
+        Ok((cmd, verdict))
+    }
+}
 
+/// What the exercise accumulates, tick by tick, for its [`Outcome`].
+struct Tally {
+    /// Needed torque of the last command, judged when its period is over.
+    pending: Option<f64>,
+    sq_err: f64,
+    sq_angle: f64,
+    n: u64,
+    peak: f64,
+    max_motor: f64,
+    fes_sum: f64,
+    needed_sum: f64,
+    stim_ticks: u64,
+    forced_ticks: u64,
+    /// (sum of the FES share in the FES half of the period, ticks) per minute.
+    minutes: Vec<(f64, u64)>,
+    min_capacity: f64,
+}
+
+impl Tally {
+    fn new() -> Self {
+        Self {
+            pending: None,
+            sq_err: 0.0,
+            sq_angle: 0.0,
+            n: 0,
+            peak: 0.0,
+            max_motor: 0.0,
+            fes_sum: 0.0,
+            needed_sum: 0.0,
+            stim_ticks: 0,
+            forced_ticks: 0,
+            minutes: Vec::new(),
+            min_capacity: f64::INFINITY,
+        }
+    }
+
+    /// The last command's period is over: what it delivered (reading `r`, the SEA's torque),
+    /// against what it needed; completes its row.
+    fn period_over(&mut self, r: &Reading, sea_nm: f64, rows: &mut [Row]) {
+        let Some(needed) = self.pending.take() else {
+            return;
+        };
+        let delivered = r.tau_fes_true_nm + sea_nm;
+        self.sq_err += (needed - delivered).powi(2);
+        self.n += 1;
+        self.fes_sum += r.tau_fes_true_nm;
+        self.needed_sum += needed;
+        if let Some(row) = rows.last_mut() {
+            row.delivered_nm = delivered;
+            row.fes_true_nm = r.tau_fes_true_nm;
+        }
+    }
+
+    /// One tick of the exercise, `te` s into it, with the elbow at `theta_rad` after the drive
+    /// and the true capacity if it was sampled: its row, delivered torque still to come.
+    fn exercise_tick(
+        &mut self,
+        te: f64,
+        cmd: &Command,
+        verdict: &Verdict,
+        assist: &Assist,
+        theta_rad: f64,
+        capacity: Option<f64>,
+    ) -> Row {
+        let r_ref = assist.reference(te);
+        let applied = verdict.drive;
+        self.pending = Some(cmd.needed_nm);
+        self.sq_angle += (r_ref.theta_rad - theta_rad).powi(2);
+        self.peak = self.peak.max(cmd.needed_nm.abs());
+        self.max_motor = self.max_motor.max(applied.motor.torque_nm().abs());
+        self.stim_ticks += u64::from(applied.pw_us > 0.0);
+        self.forced_ticks += u64::from(verdict.flags & sample_flags::FORCED_REST != 0);
+        if let Some(c) = capacity {
+            self.min_capacity = self.min_capacity.min(c);
+        }
+        let minute = (te / 60.0) as usize;
+        if self.minutes.len() <= minute {
+            self.minutes.resize(minute + 1, (0.0, 0));
+        }
+        if r_ref.fes_phase {
+            self.minutes[minute].0 += cmd.fes_share;
+            self.minutes[minute].1 += 1;
+        }
+        Row {
+            t_s: te,
+            mode: cmd.mode,
+            pw_us: applied.pw_us,
+            needed_nm: cmd.needed_nm,
+            delivered_nm: f64::NAN,
+            fes_true_nm: f64::NAN,
+            motor_nm: applied.motor.torque_nm(),
+            fes_share: cmd.fes_share,
+            theta_rad,
+            theta_ref_rad: r_ref.theta_rad,
+            fatigue_index: assist.fatigue().index(),
+            capacity: capacity.unwrap_or(f64::NAN),
+        }
+    }
+}
+
+/// Runs calibration plus `exercise_s` of assist with `cfg` (its `[assist]` decides managed or
+/// fixed share); appends every exercise tick to `rows`.
+fn run(cfg: &Config, label: &str, exercise_s: f64, rows: &mut Vec<Row>) -> anyhow::Result<Outcome> {
+    let mut cfg = cfg.clone();
+    cfg.controller.mode = ControllerMode::Assist;
+    cfg.validate().context("assist evaluation config")?;
+    let subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
+    let fresh = subject.muscle().test_force_n(TEST_PW_US, TEST_S);
+    let mut p = Pipeline {
+        subject,
+        // Acquisition's own tick core: the same Sample and the same interlock as the live loop.
+        core: TickCore::new(&cfg, true),
+        estimator: EstimatorSession::new(&cfg),
+        controller: Controller::new(Plan::from_config(&cfg)),
+    };
+    let exercise_ticks = (exercise_s / TICK_S).round() as u64;
+    let mut start: Option<u64> = None;
+    let mut tally = Tally::new();
+    for k in 0u64.. {
+        let r = p.subject.read().context("virtual subject")?;
+        tally.period_over(&r, p.subject.sea_torque_nm(), rows);
+        if start.is_some_and(|s0| k >= s0 + exercise_ticks) {
+            break;
+        }
+        if start.is_none() && k as f64 * TICK_S > CALIBRATION_LIMIT_S {
+            bail!("{label}: no calibration within {CALIBRATION_LIMIT_S} s");
+        }
+        let (cmd, verdict) = p.tick(k, &r)?;
         if start.is_none() && cmd.mode == Mode::Assist as u32 {
             start = Some(k);
         }
-        if let (Some(s0), Some(a)) = (start, controller.assist()) {
+        if let (Some(s0), Some(a)) = (start, p.controller.assist()) {
+            let capacity = ((k - s0) % CAPACITY_EVERY_TICKS == 0)
+                .then(|| p.subject.muscle().test_force_n(TEST_PW_US, TEST_S) / fresh);
             let te = (k - s0) as f64 * TICK_S;
-            let r_ref = a.reference(te);
-            pending = Some(cmd.needed_nm);
-            sq_angle += (r_ref.theta_rad - subject.elbow_rad()).powi(2);
-            peak = peak.max(cmd.needed_nm.abs());
-            max_motor = max_motor.max(applied.motor.torque_nm().abs());
-            if applied.pw_us > 0.0 {
-                stim_ticks += 1;
-            }
-            if verdict.flags & sample_flags::FORCED_REST != 0 {
-                forced_ticks += 1;
-            }
-            let capacity = if (k - s0) % CAPACITY_EVERY_TICKS == 0 {
-                let c = subject.muscle().test_force_n(TEST_PW_US, TEST_S) / fresh;
-                min_capacity = min_capacity.min(c);
-                c
-            } else {
-                f64::NAN
-            };
-            let minute = (te / 60.0) as usize;
-            if minutes.len() <= minute {
-                minutes.resize(minute + 1, (0.0, 0));
-            }
-            if r_ref.fes_phase {
-                minutes[minute].0 += cmd.fes_share;
-                minutes[minute].1 += 1;
-            }
-            rows.push(Row {
-                t_s: te,
-                mode: cmd.mode,
-                pw_us: applied.pw_us,
-                needed_nm: cmd.needed_nm,
-                delivered_nm: f64::NAN,
-                fes_true_nm: f64::NAN,
-                motor_nm: applied.motor.torque_nm(),
-                fes_share: cmd.fes_share,
-                theta_rad: subject.elbow_rad(),
-                theta_ref_rad: r_ref.theta_rad,
-                fatigue_index: a.fatigue().index(),
-                capacity,
-            });
+            rows.push(tally.exercise_tick(te, &cmd, &verdict, a, p.subject.elbow_rad(), capacity));
         }
     }
     let s0 = start.expect("the loop ends only after the exercise started");
-    let rests = controller.assist().map_or(0, |a| a.fatigue().rests());
+    let t = &tally;
     Ok(Outcome {
         label: label.into(),
         assist_start_s: s0 as f64 * TICK_S,
         exercise_s,
-        rmse_nm: (sq_err / n.max(1) as f64).sqrt(),
-        peak_needed_nm: peak,
-        angle_rmse_rad: (sq_angle / n.max(1) as f64).sqrt(),
-        stimulation_s: stim_ticks as f64 * TICK_S,
-        rests,
-        forced_rest_s: forced_ticks as f64 * TICK_S,
-        interlock_trips: core.interlock().trips(),
-        fes_fraction: fes_sum / needed_sum,
-        share_by_minute: minutes
+        rmse_nm: (t.sq_err / t.n.max(1) as f64).sqrt(),
+        peak_needed_nm: t.peak,
+        angle_rmse_rad: (t.sq_angle / t.n.max(1) as f64).sqrt(),
+        stimulation_s: t.stim_ticks as f64 * TICK_S,
+        rests: p.controller.assist().map_or(0, |a| a.fatigue().rests()),
+        forced_rest_s: t.forced_ticks as f64 * TICK_S,
+        interlock_trips: p.core.interlock().trips(),
+        fes_fraction: t.fes_sum / t.needed_sum,
+        share_by_minute: t
+            .minutes
             .iter()
             .map(|(sum, n)| if *n > 0 { sum / *n as f64 } else { 0.0 })
             .collect(),
-        a_relative_end: subject.muscle().a_relative(),
-        capacity_end: subject.muscle().test_force_n(TEST_PW_US, TEST_S) / fresh,
-        capacity_min: min_capacity,
-        max_motor_nm: max_motor,
+        a_relative_end: p.subject.muscle().a_relative(),
+        capacity_end: p.subject.muscle().test_force_n(TEST_PW_US, TEST_S) / fresh,
+        capacity_min: t.min_capacity,
+        max_motor_nm: t.max_motor,
     })
 }
 

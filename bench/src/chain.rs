@@ -8,7 +8,7 @@ use std::path::Path;
 use std::time::Duration;
 
 use fes_runtime::clock::{monotonic_ns, process_cpu_ns, sleep_until};
-use fes_runtime::ipc::Ipc;
+use fes_runtime::ipc::{Ipc, Pub, Sub, Topic};
 use fes_runtime::latency::Latency;
 use fes_runtime::shutdown::Shutdown;
 use fes_runtime::status::{Counters, StatusReporter};
@@ -53,6 +53,77 @@ pub fn load(out: &Path, role: &str) -> anyhow::Result<NodeResult> {
     })
 }
 
+/// Node A: publishes sample k every `wall_tick_ns` and waits for command k until the tick's
+/// deadline (or half a period after a late wake-up), as acquisition does; counts the misses.
+fn drive_chain(
+    samples: &Pub<Sample>,
+    commands: &Sub<Command>,
+    shutdown: &Shutdown,
+    wall_tick_ns: u64,
+    ticks: u64,
+    r: &mut NodeResult,
+) -> anyhow::Result<()> {
+    let t0 = monotonic_ns() + 20_000_000;
+    for k in 0..ticks {
+        let scheduled = t0 + k * wall_tick_ns;
+        sleep_until(scheduled);
+        if shutdown.requested() {
+            break;
+        }
+        let wake = monotonic_ns();
+        samples.publish(Sample {
+            seq: k,
+            t_sample_ns: wake,
+            ..Sample::default()
+        })?;
+        let deadline = scheduled + wall_tick_ns;
+        let until = deadline.max(wake + wall_tick_ns / 2);
+        let mut got = None;
+        while got.is_none() {
+            while let Some(c) = commands.try_recv()? {
+                if c.seq == k {
+                    got = Some(monotonic_ns());
+                }
+            }
+            let now = monotonic_ns();
+            if got.is_some() || now >= until {
+                break;
+            }
+            commands.wait_answer(Duration::from_nanos(until - now))?;
+        }
+        if let Some(t) = got {
+            r.latencies_ns.push(t - wake);
+        }
+        if got.is_none_or(|t| t > deadline) {
+            r.misses += 1;
+        }
+        r.ticks += 1;
+    }
+    Ok(())
+}
+
+/// Nodes B and C: answer every message at once until SIGTERM. `answer` gives the reply and the
+/// stamp its hop is measured from (the sample's for B, the estimate's publish for C, as the
+/// pipeline's hops are).
+fn relay<I: Topic, O: Topic>(
+    input: &Sub<I>,
+    output: &Pub<O>,
+    shutdown: &Shutdown,
+    r: &mut NodeResult,
+    answer: impl Fn(&I) -> (O, u64),
+) -> anyhow::Result<()> {
+    while !shutdown.requested() {
+        input.wait(Duration::from_millis(100))?;
+        while let Some(m) = input.try_recv()? {
+            let (reply, from_ns) = answer(&m);
+            let t = output.publish(reply)?;
+            r.latencies_ns.push(t - from_ns);
+            r.ticks += 1;
+        }
+    }
+    Ok(())
+}
+
 /// Runs one node of the chain until SIGTERM (B, C) or for `ticks` ticks (A).
 pub fn run_node(
     role: &str,
@@ -82,89 +153,39 @@ pub fn run_node(
         latencies_ns: Vec::with_capacity(ticks as usize + 16),
         ..NodeResult::default()
     };
-    let idle = Duration::from_millis(100);
+    let mut status = StatusReporter::new(&ipc, process, &report)?;
     match role {
         "a" => {
             let samples = ipc.publisher::<Sample>()?;
             let commands = ipc.subscriber::<Command>()?;
-            let mut status = StatusReporter::new(&ipc, process, &report)?;
             status.ready(&Counters::default(), &Latency::new())?;
-            let t0 = monotonic_ns() + 20_000_000;
-            for k in 0..ticks {
-                let scheduled = t0 + k * wall_tick_ns;
-                sleep_until(scheduled);
-                if shutdown.requested() {
-                    break;
-                }
-                let wake = monotonic_ns();
-                samples.publish(Sample {
-                    seq: k,
-                    t_sample_ns: wake,
-                    ..Sample::default()
-                })?;
-                let (deadline, until) = (
-                    scheduled + wall_tick_ns,
-                    (scheduled + wall_tick_ns).max(wake + wall_tick_ns / 2),
-                );
-                let mut got = None;
-                while got.is_none() {
-                    while let Some(c) = commands.try_recv()? {
-                        if c.seq == k {
-                            got = Some(monotonic_ns());
-                        }
-                    }
-                    let now = monotonic_ns();
-                    if got.is_some() || now >= until {
-                        break;
-                    }
-                    commands.wait_answer(Duration::from_nanos(until - now))?;
-                }
-                match got {
-                    Some(t) if t <= deadline => r.latencies_ns.push(t - wake),
-                    Some(t) => {
-                        r.latencies_ns.push(t - wake);
-                        r.misses += 1;
-                    }
-                    None => r.misses += 1,
-                }
-                r.ticks += 1;
-            }
+            drive_chain(&samples, &commands, &shutdown, wall_tick_ns, ticks, &mut r)?;
         }
         "b" => {
             let samples = ipc.subscriber::<Sample>()?;
             let estimates = ipc.publisher::<Estimate>()?;
-            let mut status = StatusReporter::new(&ipc, process, &report)?;
             status.ready(&Counters::default(), &Latency::new())?;
-            while !shutdown.requested() {
-                samples.wait(idle)?;
-                while let Some(s) = samples.try_recv()? {
-                    let t = estimates.publish(Estimate {
-                        seq: s.seq,
-                        t_sample_ns: s.t_sample_ns,
-                        ..Estimate::default()
-                    })?;
-                    r.latencies_ns.push(t - s.t_sample_ns);
-                    r.ticks += 1;
-                }
-            }
+            relay(&samples, &estimates, &shutdown, &mut r, |s| {
+                let e = Estimate {
+                    seq: s.seq,
+                    t_sample_ns: s.t_sample_ns,
+                    ..Estimate::default()
+                };
+                (e, s.t_sample_ns)
+            })?;
         }
         _ => {
             let estimates = ipc.subscriber::<Estimate>()?;
             let commands = ipc.publisher::<Command>()?;
-            let mut status = StatusReporter::new(&ipc, process, &report)?;
             status.ready(&Counters::default(), &Latency::new())?;
-            while !shutdown.requested() {
-                estimates.wait(idle)?;
-                while let Some(e) = estimates.try_recv()? {
-                    let t = commands.publish(Command {
-                        seq: e.seq,
-                        t_sample_ns: e.t_sample_ns,
-                        ..Command::default()
-                    })?;
-                    r.latencies_ns.push(t - e.t_publish_ns);
-                    r.ticks += 1;
-                }
-            }
+            relay(&estimates, &commands, &shutdown, &mut r, |e| {
+                let c = Command {
+                    seq: e.seq,
+                    t_sample_ns: e.t_sample_ns,
+                    ..Command::default()
+                };
+                (c, e.t_publish_ns)
+            })?;
         }
     }
     r.cpu_ns = process_cpu_ns();

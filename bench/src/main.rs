@@ -32,7 +32,7 @@ use fes_tests::{Namespace, read_recording};
 mod assist;
 mod chain;
 mod link;
-mod progress;
+use fes_about::progress;
 mod soak;
 
 #[derive(Debug, Parser)]
@@ -434,6 +434,60 @@ fn run_pipeline(
     })
 }
 
+/// Every histogram of a latency run as `<name>.hgrm` in `run_dir`.
+fn write_histograms(run_dir: &Path, base: &Baseline, pipe: &PipelineRun) -> anyhow::Result<()> {
+    for (name, h) in [
+        ("baseline_e2e", &base.e2e),
+        ("baseline_hop_ab", &base.hop_b),
+        ("baseline_hop_bc", &base.hop_c),
+        ("pipeline_e2e", &pipe.e2e),
+        ("pipeline_sample_to_estimate", &pipe.sample_to_estimate),
+        ("pipeline_estimate_to_command", &pipe.estimate_to_command),
+    ] {
+        write_hgrm(&run_dir.join(format!("{name}.hgrm")), h)?;
+    }
+    Ok(())
+}
+
+impl Report {
+    fn new(
+        rate_hz: f64,
+        duration_s: f64,
+        rt: bool,
+        stress: bool,
+        wake: WakeMode,
+        base: &Baseline,
+        pipe: &PipelineRun,
+    ) -> Self {
+        let (e2e, bl) = (pct(&pipe.e2e), pct(&base.e2e));
+        Self {
+            rate_hz,
+            duration_s,
+            rt,
+            stress,
+            wake,
+            ticks: pipe.ticks,
+            deadline_misses: pipe.misses,
+            late_wakeups: pipe.late_wakeups,
+            baseline_ticks: base.ticks,
+            baseline_deadline_misses: base.misses,
+            e2e_ns: e2e,
+            baseline_ns: bl,
+            sample_to_estimate_ns: pct(&pipe.sample_to_estimate),
+            estimate_to_command_ns: pct(&pipe.estimate_to_command),
+            baseline_hop_ab_ns: pct(&base.hop_b),
+            baseline_hop_bc_ns: pct(&base.hop_c),
+            tick_jitter_p50_ns: pipe.jitter.p50,
+            tick_jitter_p999_ns: pipe.jitter.p999,
+            tick_jitter_max_ns: pipe.jitter.max,
+            ratio_p99_9: e2e.p99_9 as f64 / bl.p99_9.max(1) as f64,
+            cpu_pct: pipe.cpu_pct.clone(),
+            baseline_cpu_pct: base.cpu_pct,
+            sched_fifo: pipe.sched_fifo.clone(),
+        }
+    }
+}
+
 #[derive(Debug, Serialize)]
 struct Report {
     rate_hz: f64,
@@ -497,16 +551,7 @@ fn latency(
     let pns = Namespace::new("benchp");
     let pipe = run_pipeline(&pns, &pdir, rate, duration, rt, wake)?;
 
-    for (name, h) in [
-        ("baseline_e2e", &base.e2e),
-        ("baseline_hop_ab", &base.hop_b),
-        ("baseline_hop_bc", &base.hop_c),
-        ("pipeline_e2e", &pipe.e2e),
-        ("pipeline_sample_to_estimate", &pipe.sample_to_estimate),
-        ("pipeline_estimate_to_command", &pipe.estimate_to_command),
-    ] {
-        write_hgrm(&run_dir.join(format!("{name}.hgrm")), h)?;
-    }
+    write_histograms(&run_dir, &base, &pipe)?;
     let title = format!(
         "Latency by percentile, {rate} Hz, {duration} s, rt {rt}, stress {stress}, wake {wake}"
     );
@@ -520,32 +565,7 @@ fn latency(
         ],
     );
     figures::write(&figure, &run_dir.join("percentiles"))?;
-    let (e2e, bl) = (pct(&pipe.e2e), pct(&base.e2e));
-    let report = Report {
-        rate_hz: rate,
-        duration_s: duration,
-        rt,
-        stress,
-        wake,
-        ticks: pipe.ticks,
-        deadline_misses: pipe.misses,
-        late_wakeups: pipe.late_wakeups,
-        baseline_ticks: base.ticks,
-        baseline_deadline_misses: base.misses,
-        e2e_ns: e2e,
-        baseline_ns: bl,
-        sample_to_estimate_ns: pct(&pipe.sample_to_estimate),
-        estimate_to_command_ns: pct(&pipe.estimate_to_command),
-        baseline_hop_ab_ns: pct(&base.hop_b),
-        baseline_hop_bc_ns: pct(&base.hop_c),
-        tick_jitter_p50_ns: pipe.jitter.p50,
-        tick_jitter_p999_ns: pipe.jitter.p999,
-        tick_jitter_max_ns: pipe.jitter.max,
-        ratio_p99_9: e2e.p99_9 as f64 / bl.p99_9.max(1) as f64,
-        cpu_pct: pipe.cpu_pct,
-        baseline_cpu_pct: base.cpu_pct,
-        sched_fifo: pipe.sched_fifo,
-    };
+    let report = Report::new(rate, duration, rt, stress, wake, &base, &pipe);
     if json {
         println!("{}", serde_json::to_string(&report)?);
     } else {

@@ -73,7 +73,7 @@ pub fn run(
             .context("start fes-launch")?,
     );
     let start = Instant::now();
-    let bar = crate::progress::Timed::stderr(
+    let bar = fes_about::progress::Timed::stderr(
         format!("soak: {duration_s} s, time scale {time_scale}"),
         duration_s,
     );

@@ -149,8 +149,8 @@ fn transmit(pty: &mut pty::Pty, tx: &[u8]) -> anyhow::Result<()> {
 
 fn run(args: Args) -> anyhow::Result<()> {
     let params = match &args.config {
-        Some(path) => Config::load(path)?.subject.params(),
-        None => Config::default().subject.params(),
+        Some(path) => Config::load(path)?.subject,
+        None => Config::default().subject,
     };
     let shutdown = Shutdown::install().context("signal handlers")?;
     let limits = BoardConfig::default()

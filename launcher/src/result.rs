@@ -90,6 +90,9 @@ pub struct StatusResult {
     pub interlock_trips: u64,
     pub dropped: u64,
     pub skipped_inputs: u64,
+    /// Monotonic time (ns) at which acquisition last turned stimulation off; 0 if never (and
+    /// in the other processes).
+    pub stim_off_ns: u64,
     pub cpu_s: f64,
     pub uptime_s: f64,
 }
@@ -189,6 +192,7 @@ fn status(s: &Status) -> StatusResult {
         interlock_trips: s.interlock_trips,
         dropped: s.dropped,
         skipped_inputs: s.skipped_inputs,
+        stim_off_ns: s.stim_off_ns,
         cpu_s: s.cpu_ns as f64 / 1e9,
         uptime_s: s.uptime_ns as f64 / 1e9,
     }

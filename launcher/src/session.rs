@@ -230,6 +230,8 @@ struct Session<'a> {
     board: Option<Board>,
     /// A replay ends when acquisition has published the whole file.
     replay: bool,
+    /// The arguments every process gets ([`process_args`]).
+    common: Vec<String>,
 }
 
 /// Runs a whole session: set up, start in order, supervise, stop in order, summarise.
@@ -249,39 +251,12 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("create {}", args.out.display()))?;
     let session_id = format!("{}-{ns}", utc_stamp());
     let recording = args.out.join(format!("{session_id}.mcap"));
-    // The board first: every process after it talks to it (docs/board.md).
-    let board = start_board(args, &cfg, &bins, &session_id)?;
-
-    let ipc = Ipc::open("launcher", &ns)?;
-    let monitor = Monitor {
-        statuses: ipc.polled_subscriber::<Status>()?,
-        calibrations: ipc.polled_subscriber::<Calibration>()?,
-        links: ipc.polled_subscriber::<Link>()?,
-        latest: HashMap::new(),
-        calibration: None,
-        link: None,
-    };
-    let common = process_args(args, &cfg, board.as_ref());
-    info!(
-        "session {session_id}: config {}, recording {}",
-        args.common.config.display(),
-        recording.display()
-    );
-    let mut session = Session {
-        args,
-        shutdown,
-        ipc,
-        monitor,
-        replay: board.is_none() && cfg.device.replay_file().is_some(),
-        board,
-        // The live view first, so it sees the first sample.
-        live: start_live_view(args, &bins, &common),
-    };
+    let mut session = Session::open(args, &cfg, &bins, &session_id, &recording, shutdown)?;
 
     // Newest first: if any path drops this early, Vec drops front to back, so acquisition is
     // still stopped before the others.
     let mut children: Vec<Managed> = Vec::new();
-    let mut failure = session.start_processes(&bins, &common, &recording, &mut children);
+    let mut failure = session.start_processes(&bins, &recording, &mut children);
     let started_all = failure.is_none();
     let start = Instant::now();
     if started_all {
@@ -379,19 +354,57 @@ fn start_live_view(args: &Args, bins: &Path, common: &[String]) -> Option<LiveVi
     }
 }
 
-impl Session<'_> {
+impl<'a> Session<'a> {
+    /// Sets up what the processes need before the first starts: the board first (every process
+    /// after it talks to it, docs/board.md), the launcher's own IPC node and subscribers, and
+    /// the live view, so that it sees the first sample.
+    fn open(
+        args: &'a Args,
+        cfg: &fes_shared::config::Config,
+        bins: &Path,
+        session_id: &str,
+        recording: &Path,
+        shutdown: Shutdown,
+    ) -> anyhow::Result<Self> {
+        let board = start_board(args, cfg, bins, session_id)?;
+        let ipc = Ipc::open("launcher", &cfg.session.namespace)?;
+        let monitor = Monitor {
+            statuses: ipc.polled_subscriber::<Status>()?,
+            calibrations: ipc.polled_subscriber::<Calibration>()?,
+            links: ipc.polled_subscriber::<Link>()?,
+            latest: HashMap::new(),
+            calibration: None,
+            link: None,
+        };
+        let common = process_args(args, cfg, board.as_ref());
+        info!(
+            "session {session_id}: config {}, recording {}",
+            args.common.config.display(),
+            recording.display()
+        );
+        Ok(Self {
+            args,
+            shutdown,
+            ipc,
+            monitor,
+            replay: board.is_none() && cfg.device.replay_file().is_some(),
+            board,
+            live: start_live_view(args, bins, &common),
+            common,
+        })
+    }
+
     /// Starts the processes in [`START_ORDER`], each once the one before reported ready. The
     /// reason when one could not be started or did not report ready (the session then stops
     /// what runs and writes its summary, as after any failure).
     fn start_processes(
         &mut self,
         bins: &Path,
-        common: &[String],
         recording: &Path,
         children: &mut Vec<Managed>,
     ) -> Option<String> {
         for p in START_ORDER {
-            let mut argv = common.to_vec();
+            let mut argv = self.common.clone();
             match p {
                 Process::Recorder => {
                     argv.splice(0..0, ["record".to_string()]);

@@ -155,46 +155,65 @@ impl Summary {
     pub fn render(&self) -> String {
         let mut s = String::new();
         let _ = writeln!(s, "\n=== FES session {} ===", self.session_id);
-        match self.status(Process::Acquisition) {
-            Some(acq) => {
-                let _ = writeln!(
-                    s,
-                    "ticks            {} ({:.1} s of session in {:.1} s wall, time scale {})",
-                    acq.ticks,
-                    acq.ticks as f64 * TICK_S,
-                    self.wall.as_secs_f64(),
-                    self.time_scale
-                );
-                let _ = writeln!(
-                    s,
-                    "deadline misses  {} (command k not at acquisition before tick k+1)",
-                    acq.deadline_misses
-                );
-                let _ = writeln!(
-                    s,
-                    "late wake-ups    {} (ticks at which the OS woke acquisition over half a period late)",
-                    acq.late_wakeups
-                );
-                let _ = writeln!(s, "interlock trips  {}", acq.interlock_trips);
-                let _ = writeln!(
-                    s,
-                    "end-to-end       {}",
-                    Percentiles::from_status(acq, Hop::EndToEnd)
-                );
-                let jitter = Percentiles::from_status(acq, Hop::TickJitter);
-                if jitter.count == 0 && self.link.is_some() {
-                    let _ = writeln!(
-                        s,
-                        "tick jitter      none here: the board's Readings pace the ticks"
-                    );
-                } else {
-                    let _ = writeln!(s, "tick jitter      {jitter}");
-                }
-            }
-            None => {
-                let _ = writeln!(s, "acquisition      no status received");
-            }
+        self.acquisition_lines(&mut s);
+        self.hop_lines(&mut s);
+        self.calibration_line(&mut s);
+        self.recording_lines(&mut s);
+        self.process_lines(&mut s);
+        if let Some(f) = &self.failure {
+            let _ = writeln!(s, "FAILED           {f}");
         }
+        let _ = write!(
+            s,
+            "result           {}",
+            if self.ok() { "ok" } else { "FAILED" }
+        );
+        s
+    }
+
+    /// Ticks, misses, trips and the loop's own latencies, from acquisition's final status.
+    fn acquisition_lines(&self, s: &mut String) {
+        let Some(acq) = self.status(Process::Acquisition) else {
+            let _ = writeln!(s, "acquisition      no status received");
+            return;
+        };
+        let _ = writeln!(
+            s,
+            "ticks            {} ({:.1} s of session in {:.1} s wall, time scale {})",
+            acq.ticks,
+            acq.ticks as f64 * TICK_S,
+            self.wall.as_secs_f64(),
+            self.time_scale
+        );
+        let _ = writeln!(
+            s,
+            "deadline misses  {} (command k not at acquisition before tick k+1)",
+            acq.deadline_misses
+        );
+        let _ = writeln!(
+            s,
+            "late wake-ups    {} (ticks at which the OS woke acquisition over half a period late)",
+            acq.late_wakeups
+        );
+        let _ = writeln!(s, "interlock trips  {}", acq.interlock_trips);
+        let _ = writeln!(
+            s,
+            "end-to-end       {}",
+            Percentiles::from_status(acq, Hop::EndToEnd)
+        );
+        let jitter = Percentiles::from_status(acq, Hop::TickJitter);
+        if jitter.count == 0 && self.link.is_some() {
+            let _ = writeln!(
+                s,
+                "tick jitter      none here: the board's Readings pace the ticks"
+            );
+        } else {
+            let _ = writeln!(s, "tick jitter      {jitter}");
+        }
+    }
+
+    /// The estimator's and the controller's hops, and what each had to skip.
+    fn hop_lines(&self, s: &mut String) {
         if let Some(est) = self.status(Process::Estimator) {
             let _ = writeln!(
                 s,
@@ -223,6 +242,9 @@ impl Summary {
                 );
             }
         }
+    }
+
+    fn calibration_line(&self, s: &mut String) {
         match &self.calibration {
             Some(c) => {
                 let [a, b, cc, d] = c.x;
@@ -240,6 +262,10 @@ impl Summary {
                 );
             }
         }
+    }
+
+    /// The recording, the board's link and its event log.
+    fn recording_lines(&self, s: &mut String) {
         let size =
             size_mib(&self.recording).map_or("missing".to_string(), |m| format!("{m:.2} MiB"));
         match self.status(Process::Recorder) {
@@ -257,7 +283,7 @@ impl Summary {
             }
         }
         if let Some(l) = &self.link {
-            link_lines(&mut s, l);
+            link_lines(s, l);
         }
         if let Some((name, log, _)) = &self.board {
             let lines = std::fs::read_to_string(log).map_or(0, |t| t.lines().count());
@@ -267,26 +293,14 @@ impl Summary {
                 log.display()
             );
         }
+    }
+
+    /// How each process was scheduled and how it ended, and the live view.
+    fn process_lines(&self, s: &mut String) {
         let rt: Vec<String> = self
             .ends
             .iter()
-            .filter_map(|e| {
-                let p = e.process;
-                e.status.map(|st| {
-                    let fifo = if st.flags & status_flags::RT_SCHED != 0 {
-                        "FIFO"
-                    } else {
-                        "normal"
-                    };
-                    let lock = if st.flags & status_flags::RT_MLOCK != 0 {
-                        "+mlock"
-                    } else {
-                        ""
-                    };
-                    let cpu_pct = 100.0 * st.cpu_ns as f64 / st.uptime_ns.max(1) as f64;
-                    format!("{} {fifo}{lock} {cpu_pct:.1}% CPU", p.name())
-                })
-            })
+            .filter_map(|e| e.status.map(|st| scheduling(e.process, &st)))
             .collect();
         let _ = writeln!(s, "scheduling       {}", rt.join(", "));
         let exits: Vec<String> = self
@@ -298,16 +312,23 @@ impl Summary {
         if let Some(l) = &self.live {
             let _ = writeln!(s, "live view        {} (pid {}, {})", l.url, l.pid, l.exit);
         }
-        if let Some(f) = &self.failure {
-            let _ = writeln!(s, "FAILED           {f}");
-        }
-        let _ = write!(
-            s,
-            "result           {}",
-            if self.ok() { "ok" } else { "FAILED" }
-        );
-        s
     }
+}
+
+/// "acquisition FIFO+mlock 12.3% CPU": the scheduling a process got and the CPU it used.
+fn scheduling(p: Process, st: &Status) -> String {
+    let fifo = if st.flags & status_flags::RT_SCHED != 0 {
+        "FIFO"
+    } else {
+        "normal"
+    };
+    let lock = if st.flags & status_flags::RT_MLOCK != 0 {
+        "+mlock"
+    } else {
+        ""
+    };
+    let cpu_pct = 100.0 * st.cpu_ns as f64 / st.uptime_ns.max(1) as f64;
+    format!("{} {fifo}{lock} {cpu_pct:.1}% CPU", p.name())
 }
 
 /// The board and its link, from acquisition's last report.

@@ -167,6 +167,42 @@ pub fn run_seed(seed: u64, run: usize) -> u64 {
     (seed ^ SEED_STREAM).wrapping_add((run as u64).wrapping_mul(0xD1B5_4A32_D192_ED03))
 }
 
+/// Runs `run(0..runs)` on `threads` workers (each takes the next run number when it is free) and
+/// returns the results in run order, whatever order they finished in; `progress(done, runs)`
+/// after each.
+fn in_parallel<T: Send>(
+    runs: usize,
+    threads: usize,
+    progress: &(dyn Fn(usize, usize) + Sync),
+    run: impl Fn(usize) -> T + Sync,
+) -> Vec<T> {
+    let next = AtomicUsize::new(0);
+    let done = AtomicUsize::new(0);
+    let mut results: Vec<(usize, T)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads.max(1).min(runs))
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut out = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        if k >= runs {
+                            break out;
+                        }
+                        out.push((k, run(k)));
+                        progress(done.fetch_add(1, Ordering::Relaxed) + 1, runs);
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("evaluation worker panicked"))
+            .collect()
+    });
+    results.sort_by_key(|(k, _)| *k);
+    results.into_iter().map(|(_, r)| r).collect()
+}
+
 /// Runs the evaluation; `progress(done, total)` is called as runs finish.
 pub fn evaluate(
     trial: &Trial,
@@ -192,44 +228,20 @@ pub fn evaluate(
     let n = trial.rows.len() as f64;
 
     let start = Instant::now();
-    let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
-    let mut results: Vec<(usize, RunSse)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..opts.threads.max(1).min(runs))
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut out = Vec::new();
-                    loop {
-                        let run = next.fetch_add(1, Ordering::Relaxed);
-                        if run >= runs {
-                            break out;
-                        }
-                        out.push((
-                            run,
-                            one_run(
-                                trial,
-                                x0,
-                                opts,
-                                &settings,
-                                opts.kind,
-                                run_seed(opts.seed, run),
-                            ),
-                        ));
-                        progress(done.fetch_add(1, Ordering::Relaxed) + 1, runs);
-                    }
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|w| w.join().expect("evaluation worker panicked"))
-            .collect()
+    let results = in_parallel(runs, opts.threads, progress, |run| {
+        one_run(
+            trial,
+            x0,
+            opts,
+            &settings,
+            opts.kind,
+            run_seed(opts.seed, run),
+        )
     });
     let seconds = start.elapsed().as_secs_f64();
-    results.sort_by_key(|(run, _)| *run);
 
     let mean_rmse = |f: fn(&RunSse) -> f64| {
-        results.iter().map(|(_, s)| (f(s) / n).sqrt()).sum::<f64>() / runs as f64
+        results.iter().map(|s| (f(s) / n).sqrt()).sum::<f64>() / runs as f64
     };
     let static_run = one_run(trial, x0, opts, &settings, Kind::Static, 0);
     let max_measured = trial.max_measured_nm();

@@ -6,6 +6,5 @@
 //! none of them; the live estimator does not link these tools.
 
 pub mod evaluate;
-pub mod progress;
 pub mod simulate;
 pub mod trial;

@@ -183,7 +183,7 @@ pub fn simulate_subject(preset: &Preset, seed: u64, cycles: u32) -> Trial {
     let protocol = Protocol::new(&cfg.protocol);
     let ticks = (cfg.protocol.lead_in_s / TICK_S) as u64
         + protocol.cycle_ticks() * cfg.protocol.cycles as u64;
-    let mut subject = VirtualSubject::new(&cfg.subject.params(), seed);
+    let mut subject = VirtualSubject::new(&cfg.subject, seed);
     let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut rows = Vec::with_capacity(ticks as usize);
     let mut pw = 0.0;

@@ -158,60 +158,17 @@ impl Trial {
                     found: fields.len(),
                 });
             }
-            let num = |idx: usize, column: &'static str| -> Result<f64, TrialError> {
-                let bad = |message: String| TrialError::BadValue {
-                    path: path.into(),
-                    line: line_no,
-                    column,
-                    message,
-                };
-                let v: f64 = fields[idx]
-                    .parse()
-                    .map_err(|_| bad(format!("'{}' is not a number", &fields[idx])))?;
-                if v.is_finite() {
-                    Ok(v)
-                } else {
-                    Err(bad(format!("{v} is not finite")))
-                }
-            };
-            let pw_us = num(pi, "pw_us")?;
-            if pw_us < 0.0 {
-                return Err(TrialError::BadValue {
-                    path: path.into(),
-                    line: line_no,
-                    column: "pw_us",
-                    message: format!("{pw_us} is negative"),
-                });
+            let row = Columns {
+                t: ti,
+                pw: pi,
+                z: zi,
+                truth,
             }
-            let t_s = num(ti, "t_s")?;
+            .row(path, line_no, &fields)?;
             if let Some(previous) = rows.last().map(|r: &Row| r.t_s) {
-                if t_s <= previous {
-                    return Err(TrialError::TimeOrder {
-                        path: path.into(),
-                        line: line_no,
-                        t_s,
-                        previous,
-                    });
-                }
-                if ((t_s - previous) - TICK_S).abs() > TICK_TOLERANCE * TICK_S {
-                    return Err(TrialError::TickInterval {
-                        path: path.into(),
-                        line: line_no,
-                        t_s,
-                        previous,
-                    });
-                }
+                check_tick(path, line_no, row.t_s, previous)?;
             }
-            rows.push(Row {
-                t_s,
-                pw_us,
-                z_nm: num(zi, "z_nm")?,
-                truth_nm: truth
-                    .filter(|&t| !fields[t].is_empty())
-                    .map(|t| num(t, "truth_nm"))
-                    .transpose()?,
-                disturbed: false,
-            });
+            rows.push(row);
         }
         if rows.is_empty() {
             return Err(TrialError::Empty { path: path.into() });
@@ -326,6 +283,78 @@ impl<'a> LineCounter<'a> {
         self.byte = first;
         self.line
     }
+}
+
+/// Where a trial's columns are in its CSV header.
+struct Columns {
+    t: usize,
+    pw: usize,
+    z: usize,
+    truth: Option<usize>,
+}
+
+impl Columns {
+    /// The row on line `line` of `path`: every value a finite number, the pulse width not
+    /// negative, the true torque optional (an empty field is none).
+    fn row(&self, path: &Path, line: usize, fields: &csv::StringRecord) -> Result<Row, TrialError> {
+        let num = |idx: usize, column: &'static str| -> Result<f64, TrialError> {
+            let bad = |message: String| TrialError::BadValue {
+                path: path.into(),
+                line,
+                column,
+                message,
+            };
+            let v: f64 = fields[idx]
+                .parse()
+                .map_err(|_| bad(format!("'{}' is not a number", &fields[idx])))?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(bad(format!("{v} is not finite")))
+            }
+        };
+        let pw_us = num(self.pw, "pw_us")?;
+        if pw_us < 0.0 {
+            return Err(TrialError::BadValue {
+                path: path.into(),
+                line,
+                column: "pw_us",
+                message: format!("{pw_us} is negative"),
+            });
+        }
+        Ok(Row {
+            t_s: num(self.t, "t_s")?,
+            pw_us,
+            z_nm: num(self.z, "z_nm")?,
+            truth_nm: self
+                .truth
+                .filter(|&t| !fields[t].is_empty())
+                .map(|t| num(t, "truth_nm"))
+                .transpose()?,
+            disturbed: false,
+        })
+    }
+}
+
+/// Times must increase by one 100 Hz tick from row to row.
+fn check_tick(path: &Path, line: usize, t_s: f64, previous: f64) -> Result<(), TrialError> {
+    if t_s <= previous {
+        return Err(TrialError::TimeOrder {
+            path: path.into(),
+            line,
+            t_s,
+            previous,
+        });
+    }
+    if ((t_s - previous) - TICK_S).abs() > TICK_TOLERANCE * TICK_S {
+        return Err(TrialError::TickInterval {
+            path: path.into(),
+            line,
+            t_s,
+            previous,
+        });
+    }
+    Ok(())
 }
 
 #[cfg(test)]

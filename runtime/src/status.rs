@@ -21,6 +21,8 @@ pub struct Counters {
     pub interlock_trips: u64,
     /// Samples the estimator skipped for a non-finite pulse width or torque.
     pub skipped_inputs: u64,
+    /// When acquisition last turned stimulation off (monotonic ns; 0: never).
+    pub stim_off_ns: u64,
 }
 
 #[derive(Debug)]
@@ -78,6 +80,7 @@ impl StatusReporter {
             late_wakeups: c.late_wakeups,
             interlock_trips: c.interlock_trips,
             skipped_inputs: c.skipped_inputs,
+            stim_off_ns: c.stim_off_ns,
             cpu_ns: crate::clock::process_cpu_ns(),
             process: self.process as u32,
             flags: flags | self.rt_flags,
@@ -102,6 +105,12 @@ impl StatusReporter {
         }
         self.next_ns = now + self.period_ns;
         self.publish(now, c, latency, status_flags::READY)
+    }
+
+    /// Publishes now, whatever the period: for an event a watcher must not miss (acquisition
+    /// turning stimulation off). The next periodic status still comes on time.
+    pub fn now(&self, c: &Counters, latency: &Latency) -> Result<(), IpcError> {
+        self.publish(monotonic_ns(), c, latency, status_flags::READY)
     }
 
     /// The last status, with final counters and percentiles.

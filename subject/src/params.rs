@@ -1,12 +1,18 @@
 //! The subject's parameters: a plain struct, so the model needs no config parser.
 //!
-//! The session config (`fes_shared::config::Subject`, same fields, same units) converts into it
-//! and takes its defaults from [`Params::default`], so there is one set of default numbers. The
-//! model trusts these values: the config's `validate()` is where they are checked, and a board
-//! that builds its own `Params` must keep within the same ranges.
+//! The session config's `[subject]` section is this struct (`fes_shared::config::Subject`,
+//! read with serde when the `serde` feature is on), with its defaults from [`Params::default`]:
+//! one set of fields and default numbers. The model trusts these values: the config's
+//! `validate()` is where they are checked, and a board that builds its own `Params` must keep
+//! within the same ranges.
 
 /// Parameters of the virtual subject.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "serde",
+    derive(serde::Serialize, serde::Deserialize),
+    serde(deny_unknown_fields, default)
+)]
 pub struct Params {
     /// Multiplies every published fatigue rate: 1 = published, 5 = moderate, 15 = strong.
     pub fatigue_factor: f64,

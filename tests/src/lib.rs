@@ -459,6 +459,22 @@ pub fn has_summary(path: &Path) -> bool {
     mcap::Summary::read(&bytes).is_ok_and(|s| s.is_some())
 }
 
+/// The fault tests' session: one stimulation of 2.5 s (ramping to 250 us within a second of
+/// the start) after another, with 0.5 s rests, so that a fault is never far from one; the
+/// watchdog at its default 30 ms.
+pub const QUICK_PROTOCOL: &str = "
+[protocol]
+peaks_us = [250.0]
+step_ms = 100.0
+rest_s = 0.5
+cycle_rest_s = 0.5
+lead_in_s = 0.5
+
+[safety]
+watchdog_ms = 30.0
+max_continuous_stim_s = 30.0
+";
+
 /// Writes a config file for a test into its namespace directory.
 pub fn write_config(ns: &Namespace, name: &str, toml: &str) -> PathBuf {
     let path = ns.dir.join(name);

@@ -16,25 +16,27 @@ use std::time::{Duration, Instant};
 use fes_runtime::ipc::{Ipc, Sub};
 use fes_shared::messages::{Sample, link_flags, sample_flags};
 use fes_tests::{
-    BoardEvent, Finished, Launch, Namespace, board_events, exclusive, read_recording, write_config,
+    BoardEvent, Finished, Launch, Namespace, QUICK_PROTOCOL, board_events, exclusive,
+    read_recording, write_config,
 };
 
-/// A quick protocol: stimulation ramps up within a second of the start.
-const CONFIG: &str = "
-[protocol]
-peaks_us = [250.0]
-step_ms = 100.0
-rest_s = 0.5
-cycle_rest_s = 0.5
-lead_in_s = 0.5
-
-[safety]
-watchdog_ms = 30.0
-max_continuous_stim_s = 30.0
-";
+const CONFIG: &str = QUICK_PROTOCOL;
 
 /// fes-board's default link watchdog (the emulator's and the firmware's).
 const BOARD_WATCHDOG_US: u64 = 30_000;
+
+/// Every pulse width the board applied on command is one the recording shows the host drove
+/// (to the wire's 0.1 us), and the board's log ends at 0.
+fn assert_board_applied_only_what_the_host_drove(events: &[BoardEvent], samples: &[Sample]) {
+    for e in events.iter().filter(|e| e.reason == "command") {
+        assert!(
+            samples.iter().any(|s| (s.pw_us - e.pw_us).abs() <= 0.051),
+            "the board applied {} us, which the host never drove",
+            e.pw_us
+        );
+    }
+    assert_eq!(events.last().map(|e| e.pw_us), Some(0.0), "{events:?}");
+}
 
 fn recordings(ns: &Namespace) -> PathBuf {
     ns.dir.join("recordings")
@@ -194,18 +196,13 @@ fn a_session_on_the_emulated_board_records_the_board_its_link_and_its_log() {
     // The board applied what the host drove: every pulse width its log shows for a command is
     // one the recording shows (to the wire's 0.1 us), and it ended at 0.
     let events = board_events(&output(&ns, ".board.jsonl", &run));
-    let commanded: Vec<&BoardEvent> = events.iter().filter(|e| e.reason == "command").collect();
-    assert!(commanded.iter().any(|e| e.pw_us >= 60.0), "{events:?}");
-    for e in &commanded {
-        assert!(
-            log.samples
-                .iter()
-                .any(|s| (s.pw_us - e.pw_us).abs() <= 0.051),
-            "the board applied {} us, which the host never drove",
-            e.pw_us
-        );
-    }
-    assert_eq!(events.last().map(|e| e.pw_us), Some(0.0), "{events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| e.reason == "command" && e.pw_us >= 60.0),
+        "{events:?}"
+    );
+    assert_board_applied_only_what_the_host_drove(&events, &log.samples);
 }
 
 #[test]
@@ -332,16 +329,7 @@ fn a_corrupted_and_lossy_stream_never_moves_the_pulse_width() {
     );
     // And the board never applied a pulse width the host did not drive.
     let events = board_events(&output(&ns, ".board.jsonl", &run));
-    for e in events.iter().filter(|e| e.reason == "command") {
-        assert!(
-            log.samples
-                .iter()
-                .any(|s| (s.pw_us - e.pw_us).abs() <= 0.051),
-            "the board applied {} us, which the host never drove",
-            e.pw_us
-        );
-    }
-    assert_eq!(events.last().map(|e| e.pw_us), Some(0.0), "{events:?}");
+    assert_board_applied_only_what_the_host_drove(&events, &log.samples);
 }
 
 #[test]

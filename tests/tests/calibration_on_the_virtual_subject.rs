@@ -15,7 +15,7 @@ use fes_shared::model;
 fn the_first_cycle_calibrates_a_model_of_the_subject() {
     let cfg = Config::default();
     let protocol = Protocol::new(&cfg.protocol);
-    let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
+    let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
     let mut eq6 = MeasuredTorque::new(&cfg.subject);
     let mut calibrator = Calibrator::new(cfg.protocol.peaks_us.len(), 500, 8192);
 

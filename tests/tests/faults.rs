@@ -11,21 +11,9 @@ use fes_runtime::ipc::{Ipc, Sub};
 use fes_shared::messages::{
     Command, Mode, Process, Sample, Status, command_flags, sample_flags, status_flags,
 };
-use fes_tests::{Launch, Namespace, Proc, StallProbe, exclusive, write_config};
+use fes_tests::{Launch, Namespace, Proc, QUICK_PROTOCOL, StallProbe, exclusive, write_config};
 
-/// One stimulation of 2.5 s after another with 0.5 s rests: a fault is never far from one.
-const CONFIG: &str = "
-[protocol]
-peaks_us = [250.0]
-step_ms = 100.0
-rest_s = 0.5
-cycle_rest_s = 0.5
-lead_in_s = 0.5
-
-[safety]
-watchdog_ms = 30.0
-max_continuous_stim_s = 30.0
-";
+const CONFIG: &str = QUICK_PROTOCOL;
 
 const WATCHDOG_NS: u64 = 30_000_000;
 /// The acquisition loop's own wake-up and device write after the watchdog expires.
@@ -105,6 +93,18 @@ impl Observer {
         proc
     }
 
+    /// The first moment after `t` (monotonic ns, the same clock as ours) at which acquisition
+    /// turned stimulation off, if it said so yet: its status carries the moment of its last stop
+    /// and goes out at once at every stop.
+    fn stimulation_off_after(&mut self, t: u64) -> Option<u64> {
+        self.drain();
+        self.statuses_seen
+            .iter()
+            .filter(|st| st.process == Process::Acquisition as u32)
+            .map(|st| st.stim_off_ns)
+            .find(|&off| off > t)
+    }
+
     /// Waits until acquisition applies at least `pw_us` (a stimulation is under way).
     fn until_stimulating(&mut self, pw_us: f64) {
         let from = self.seen.len();
@@ -168,22 +168,6 @@ fn check_times(name: &str, checks: &[(usize, u64, u64)], stalls: &[(u64, u64)], 
     }
 }
 
-/// The first "stimulation off at t_mono_ns=N" acquisition logged after `t` (its monotonic clock,
-/// the same as ours).
-fn stimulation_off_after(lines: &[String], t: u64) -> Option<u64> {
-    lines.iter().find_map(|l| {
-        let stamp: u64 = l
-            .split("stimulation off at t_mono_ns=")
-            .nth(1)?
-            .chars()
-            .take_while(char::is_ascii_digit)
-            .collect::<String>()
-            .parse()
-            .ok()?;
-        (stamp > t).then_some(stamp)
-    })
-}
-
 fn summary(name: &str, times_ms: &[f64]) {
     let mut t = times_ms.to_vec();
     t.sort_by(f64::total_cmp);
@@ -208,24 +192,16 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
         obs.until_ramping_up();
         let controller = procs.iter_mut().find(|p| p.process == Process::Controller);
         let t_kill = controller.unwrap().kill9();
-        let acq_lines = || {
-            procs
-                .iter()
-                .find(|p| p.process == Process::Acquisition)
-                .unwrap()
-                .lines()
-        };
-        // Acquisition says when it turned stimulation off (its monotonic clock, as ours).
+        // Acquisition says when it turned stimulation off (its monotonic clock, as ours):
+        // whichever came first, the stop while waiting (watchdog expiry inside a tick) or the
+        // interlock's verdict at a tick's end.
         let start = Instant::now();
         let t_off = loop {
-            // Whichever came first: the stop while waiting (watchdog expiry inside a tick) or
-            // the interlock's verdict at a tick's end; both log the moment.
-            if let Some(t) = stimulation_off_after(&acq_lines(), t_kill) {
+            if let Some(t) = obs.stimulation_off_after(t_kill) {
                 break Some(t);
             }
             // A machine stall can trip the watchdog just before the kill: then no stop follows
             // it, and every sample sensed after the kill already has no stimulation.
-            obs.drain();
             let after: Vec<&Sample> = obs.seen.iter().filter(|s| s.t_sample_ns > t_kill).collect();
             if after.len() >= 50 && after.iter().all(|s| s.pw_us == 0.0) {
                 eprintln!(
@@ -239,7 +215,9 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
             );
             std::thread::sleep(Duration::from_millis(2));
         };
-        // And it stayed off: every sample sensed after that has no stimulation.
+        // And it stayed off: every sample sensed after that has no stimulation, and the
+        // watchdog has tripped (a stop asked for by the dead controller's last command comes
+        // before the trip).
         let t_ref = t_off.unwrap_or(t_kill);
         obs.until(Duration::from_secs(2), "samples after the stop", |o| {
             o.seen.iter().filter(|s| s.t_sample_ns > t_ref).count() >= 20
@@ -248,8 +226,14 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
             obs.seen
                 .iter()
                 .filter(|s| s.t_sample_ns > t_ref)
-                .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
-            "rep {rep}: stimulation after the watchdog stop"
+                .all(|s| s.pw_us == 0.0),
+            "rep {rep}: stimulation after the stop"
+        );
+        assert!(
+            obs.seen
+                .last()
+                .is_some_and(|s| s.flags & sample_flags::WATCHDOG != 0),
+            "rep {rep}: the watchdog did not trip after the kill"
         );
         // The dead controller's last command may itself have turned stimulation off (pulse
         // width 0 asked for, e.g. a step of the protocol or an estimate missing): then the
@@ -327,7 +311,7 @@ fn a_last_command_without_its_wake_up_does_not_lengthen_the_watchdog() {
     let ipc = Ipc::open("test_controller", &ns.name).unwrap();
     let commands = ipc.sole_publisher::<Command>().unwrap();
     let samples = ipc.subscriber::<Sample>().unwrap();
-    let acquisition = obs.start(Process::Acquisition, &ns, &config);
+    let _acquisition = obs.start(Process::Acquisition, &ns, &config);
     let answer = |s: &Sample| Command {
         seq: s.seq,
         t_sample_ns: s.t_sample_ns,
@@ -352,7 +336,7 @@ fn a_last_command_without_its_wake_up_does_not_lengthen_the_watchdog() {
         };
         let start = Instant::now();
         let t_off = loop {
-            if let Some(t) = stimulation_off_after(&acquisition.lines(), t_last) {
+            if let Some(t) = obs.stimulation_off_after(t_last) {
                 break t;
             }
             assert!(
@@ -1009,13 +993,9 @@ fn in_assist_a_dead_estimator_leaves_the_motor_in_charge_and_a_dead_controller_h
     let elbow_before = obs.seen.last().unwrap().elbow_rad;
     let controller = procs.iter_mut().find(|p| p.process == Process::Controller);
     let t_kill = controller.unwrap().kill9();
-    let acquisition = procs
-        .iter()
-        .position(|p| p.process == Process::Acquisition)
-        .unwrap();
     let start = Instant::now();
     let t_off = loop {
-        if let Some(t) = stimulation_off_after(&procs[acquisition].lines(), t_kill) {
+        if let Some(t) = obs.stimulation_off_after(t_kill) {
             break t;
         }
         assert!(

@@ -75,7 +75,7 @@ fn check(wake: Wake, tag: &str) {
     let commands_in = ipc.subscriber::<Command>().unwrap();
     let mut status = StatusReporter::new(&ipc, Process::Acquisition, &rt).unwrap();
 
-    let mut subject = VirtualSubject::new(&cfg.subject.params(), cfg.session.seed);
+    let mut subject = VirtualSubject::new(&cfg.subject, cfg.session.seed);
     // Acquisition's own tick core, as the live loop runs it.
     let mut core = TickCore::new(&cfg, true);
     // The estimator's own per-sample core; the fit it asks for is made at once here (live it is

@@ -370,3 +370,58 @@ fn no_library_reaches_the_revision_of_the_build() {
         assert!(m.closure(program).contains("fes-about"), "{program}");
     }
 }
+
+/// The features every package is built with, as `cargo tree` resolves them for a build with
+/// the given dependency kinds: "name version features" per line.
+fn resolved_features(edges: &str) -> BTreeSet<String> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .args([
+            "tree",
+            "--workspace",
+            "--prefix",
+            "none",
+            "-f",
+            "{p} {f}",
+            "-e",
+            edges,
+        ])
+        .arg("--manifest-path")
+        .arg(workspace_root().join("Cargo.toml"))
+        .output()
+        .expect("run cargo tree");
+    assert!(
+        out.status.success(),
+        "cargo tree failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| l.trim_end_matches(" (*)").to_string())
+        .filter(|l| !l.contains("(/"))
+        .collect()
+}
+
+/// "Build once": `./launch.sh` builds the programs alone, `cargo test` with the test-only
+/// dependencies. Were a package built with other features in the one than in the other, every
+/// crate above it would be built twice, and a fresh clone's first test run would rebuild every
+/// program halfway through (seen: 3.5 minutes inside the conventions test). fes-runtime pins
+/// the features the test-only dependencies turn on.
+#[test]
+fn the_programs_are_built_with_the_same_features_as_the_tests() {
+    let programs = resolved_features("normal,build");
+    let with_tests = resolved_features("normal,build,dev");
+    let differ: Vec<&String> = programs.difference(&with_tests).collect();
+    assert!(
+        differ.is_empty(),
+        "built with other features when the tests are built too (add them to fes-runtime's \
+         pins): {differ:?}"
+    );
+    // The check sees features at all.
+    assert!(
+        programs
+            .iter()
+            .any(|l| l.starts_with("num-traits ") && l.contains("libm"))
+    );
+}

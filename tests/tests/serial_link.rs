@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use fes_runtime::ipc::{Ipc, Sub};
 use fes_shared::messages::{Process, Sample};
-use fes_tests::{Namespace, Proc, bin_dir, exclusive, write_config};
+use fes_tests::{Namespace, Proc, QUICK_PROTOCOL, bin_dir, exclusive, write_config};
 
 /// fes-board's default link watchdog, which the emulator runs.
 const BOARD_WATCHDOG_US: u64 = 30_000;
@@ -103,18 +103,7 @@ source = \"serial\"
 
 [device.serial]
 path = \"{}\"
-
-[protocol]
-peaks_us = [250.0]
-step_ms = 100.0
-rest_s = 0.5
-cycle_rest_s = 0.5
-lead_in_s = 0.5
-
-[safety]
-watchdog_ms = 30.0
-max_continuous_stim_s = 30.0
-",
+{QUICK_PROTOCOL}",
             board.pty
         ),
     );

@@ -4,7 +4,7 @@
 //! the SEA, seeded encoders) is the `no_std` crate `fes-subject`, so that the STM32F4 board's
 //! emulator runs the very same numbers. Here it only gains the `Device` interface: it never
 //! fails, and it says that its readings are simulated. Build one with
-//! `VirtualSubject::new(&cfg.subject.params(), seed)`.
+//! `VirtualSubject::new(&cfg.subject, seed)`.
 
 pub use fes_subject::{Muscle, VirtualSubject, recruitment};
 
@@ -35,7 +35,7 @@ mod tests {
     #[test]
     fn torque_is_in_the_elbow_range_and_z_measures_it() {
         let cfg = Subject::default();
-        let mut s = VirtualSubject::new(&cfg.params(), 3);
+        let mut s = VirtualSubject::new(&cfg, 3);
         let mut eq6 = MeasuredTorque::new(&cfg);
         s.apply(Drive::stimulation(300.0)).unwrap();
         let mut last = None;
@@ -60,7 +60,7 @@ mod tests {
     #[test]
     fn the_device_reads_what_the_model_senses() {
         // The adapter adds nothing to the model's stream: same seed, same readings.
-        let p = Subject::default().params();
+        let p = Subject::default();
         let mut device = VirtualSubject::new(&p, 5);
         let mut model = VirtualSubject::new(&p, 5);
         assert!(device.simulated());

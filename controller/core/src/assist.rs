@@ -274,28 +274,8 @@ impl Assist {
         let mut flags = 0;
         let t = self.time_s(sample);
         let r = reference(&self.cfg, self.start_rad, t);
-        let motion = self.rates.update(sample.elbow_rad);
-        let (theta, omega) = motion.map_or((r.theta_rad, r.omega_rad_s), |m| {
-            (m.theta_rad, m.omega_rad_s)
-        });
-        let feed_forward = self
-            .arm
-            .inverse_dynamics(r.theta_rad, r.omega_rad_s, r.alpha_rad_s2);
-        let feedback = self.cfg.kp_nm_per_rad * (r.theta_rad - theta)
-            + self.cfg.kd_nms_per_rad * (r.omega_rad_s - omega);
-        let needed = feed_forward + feedback;
-
-        let usable = match estimate {
-            None => {
-                flags |= command_flags::ESTIMATE_LATE;
-                None
-            }
-            Some(e) if e.flags & (estimate_flags::INVALID | estimate_flags::UNCALIBRATED) != 0 => {
-                flags |= command_flags::ESTIMATE_INVALID;
-                None
-            }
-            Some(e) => Some(e),
-        };
+        let (feed_forward, needed) = self.needed_torque(&r, sample.elbow_rad);
+        let usable = usable_estimate(estimate, &mut flags);
 
         if let Some(e) = usable
             && sample.pw_us > 0.0
@@ -315,45 +295,7 @@ impl Assist {
         let fes_target = share * feed_forward.max(0.0);
 
         let (pw, fes_predicted, error) = match usable {
-            Some(e) => {
-                // Back from a rest the estimator's parameters still describe the tired muscle it
-                // saw last: inverting them would over-stimulate the recovered one (measured: three
-                // times the asked torque). Until it has seen the muscle again, the calibrated
-                // model is the better guess, and errs on the side of too little.
-                let x = match self.fatigue.state() {
-                    FatigueState::Resuming { .. } => self.x_cal,
-                    _ => e.x_avg,
-                };
-                let wanted = if fes_target > 0.0 {
-                    match model::inverse_clamped(
-                        &x,
-                        model::torque(&x, 0.0) + fes_target,
-                        self.cfg.inverse_margin,
-                    ) {
-                        Ok(pw) => pw.clamp(0.0, self.pw_max_us),
-                        Err(_) => {
-                            flags |= command_flags::ESTIMATE_INVALID;
-                            0.0
-                        }
-                    }
-                } else {
-                    0.0
-                };
-                let pw = if flags & command_flags::ESTIMATE_INVALID != 0 {
-                    0.0
-                } else {
-                    rate_limit(self.pw_us, wanted, self.cfg.pw_rate_us_per_s * TICK_S)
-                };
-                let predicted = if pw > 0.0 { capacity_nm(&x, pw) } else { 0.0 };
-                // The estimator's error at the pulse width this sample was taken with:
-                // `tau_pf - tau_model` when the model is x_avg.
-                let error = if sample.pw_us > 0.0 {
-                    (e.tau_pf_nm - model::torque(&x, sample.pw_us)).clamp(-x[0].abs(), x[0].abs())
-                } else {
-                    0.0
-                };
-                (pw, predicted, error)
-            }
+            Some(e) => self.fes_drive(e, sample, fes_target, &mut flags),
             None => (0.0, 0.0, 0.0),
         };
         self.pw_us = pw;
@@ -372,6 +314,86 @@ impl Assist {
             fes_share: share,
             flags,
         }
+    }
+
+    /// The torque the reference `r` needs with the elbow measured at `elbow_rad`: the arm's
+    /// inverse dynamics (feed-forward) plus PD feedback on the measured motion. Returns
+    /// (feed-forward, needed).
+    fn needed_torque(&mut self, r: &Reference, elbow_rad: f64) -> (f64, f64) {
+        let motion = self.rates.update(elbow_rad);
+        let (theta, omega) = motion.map_or((r.theta_rad, r.omega_rad_s), |m| {
+            (m.theta_rad, m.omega_rad_s)
+        });
+        let feed_forward = self
+            .arm
+            .inverse_dynamics(r.theta_rad, r.omega_rad_s, r.alpha_rad_s2);
+        let feedback = self.cfg.kp_nm_per_rad * (r.theta_rad - theta)
+            + self.cfg.kd_nms_per_rad * (r.omega_rad_s - omega);
+        (feed_forward, feed_forward + feedback)
+    }
+
+    /// FES for `fes_target` N.m with estimate `e`: eq. 2 inverted, rate limited. Returns (pulse
+    /// width, the FES torque it predicts, the estimator's error at the sample's pulse width) for
+    /// the motor to make up.
+    fn fes_drive(
+        &self,
+        e: &Estimate,
+        sample: &Sample,
+        fes_target: f64,
+        flags: &mut u32,
+    ) -> (f64, f64, f64) {
+        // Back from a rest the estimator's parameters still describe the tired muscle it saw
+        // last: inverting them would over-stimulate the recovered one (measured: three times the
+        // asked torque). Until it has seen the muscle again, the calibrated model is the better
+        // guess, and errs on the side of too little.
+        let x = match self.fatigue.state() {
+            FatigueState::Resuming { .. } => self.x_cal,
+            _ => e.x_avg,
+        };
+        let wanted = if fes_target > 0.0 {
+            match model::inverse_clamped(
+                &x,
+                model::torque(&x, 0.0) + fes_target,
+                self.cfg.inverse_margin,
+            ) {
+                Ok(pw) => pw.clamp(0.0, self.pw_max_us),
+                Err(_) => {
+                    *flags |= command_flags::ESTIMATE_INVALID;
+                    0.0
+                }
+            }
+        } else {
+            0.0
+        };
+        let pw = if *flags & command_flags::ESTIMATE_INVALID != 0 {
+            0.0
+        } else {
+            rate_limit(self.pw_us, wanted, self.cfg.pw_rate_us_per_s * TICK_S)
+        };
+        let predicted = if pw > 0.0 { capacity_nm(&x, pw) } else { 0.0 };
+        // The estimator's error at the pulse width this sample was taken with:
+        // `tau_pf - tau_model` when the model is x_avg.
+        let error = if sample.pw_us > 0.0 {
+            (e.tau_pf_nm - model::torque(&x, sample.pw_us)).clamp(-x[0].abs(), x[0].abs())
+        } else {
+            0.0
+        };
+        (pw, predicted, error)
+    }
+}
+
+/// The estimate if it can be used: late or invalid ones are flagged in `flags` and not used.
+fn usable_estimate<'e>(estimate: Option<&'e Estimate>, flags: &mut u32) -> Option<&'e Estimate> {
+    match estimate {
+        None => {
+            *flags |= command_flags::ESTIMATE_LATE;
+            None
+        }
+        Some(e) if e.flags & (estimate_flags::INVALID | estimate_flags::UNCALIBRATED) != 0 => {
+            *flags |= command_flags::ESTIMATE_INVALID;
+            None
+        }
+        Some(e) => Some(e),
     }
 }
 

@@ -8,8 +8,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 
+use fes_about::progress::RunsProgress;
 use fes_offline::evaluate::{Kind, Options, evaluate};
-use fes_offline::progress::RunsProgress;
 use fes_offline::simulate::{simulate, to_csv};
 use fes_offline::trial::Trial;
 use fes_shared::config::Config;

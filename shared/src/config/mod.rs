@@ -409,7 +409,7 @@ mod tests {
     }
 
     #[test]
-    fn the_subject_section_converts_into_the_models_parameters_field_for_field() {
+    fn the_subject_section_reads_back_every_field_of_the_models_parameters() {
         // Every field distinct, so a swapped pair of fields would show.
         let p = fes_subject::Params {
             fatigue_factor: 1.5,
@@ -432,11 +432,16 @@ mod tests {
             voluntary_torque_nm: 0.15,
             voluntary_period_s: 3.5,
         };
-        let sub = Subject::from(p);
-        assert_eq!(sub.params(), p);
-        assert_eq!(sub.fatigue_factor, 1.5);
-        assert_eq!(sub.sensor_fault_s, 0.5);
-        assert_eq!(Subject::default().params(), fes_subject::Params::default());
+        let cfg = Config {
+            subject: p,
+            ..Config::default()
+        };
+        let text = cfg.to_toml();
+        assert!(text.contains("recruitment_exponent = 1.8"), "{text}");
+        assert_eq!(Config::parse(&text).unwrap().subject, p);
+        // A field the model does not have is a parse error naming it.
+        let err = Config::parse("[subject]\nfatigue_factr = 2.0").unwrap_err();
+        assert!(err.to_string().contains("fatigue_factr"), "{err}");
     }
 
     #[test]

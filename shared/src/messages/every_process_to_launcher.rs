@@ -56,9 +56,10 @@ impl Process {
 /// measures and leaves the others at count 0.
 ///
 /// History: V1, first layout. V2, `skipped_inputs` after `cpu_ns` (estimators skip non-finite
-/// inputs and count them).
+/// inputs and count them). V3, `stim_off_ns` after `skipped_inputs` (when acquisition last
+/// turned stimulation off, for the fault tests and anyone timing a stop without reading logs).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::StatusV2"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::StatusV3"))]
 #[repr(C)]
 pub struct Status {
     /// Last tick this process handled.
@@ -84,6 +85,11 @@ pub struct Status {
     /// Samples whose pulse width or torque was not finite, skipped by the estimator (estimator
     /// only; 0 elsewhere).
     pub skipped_inputs: u64,
+    /// Monotonic time (ns, after the device write) at which acquisition last turned stimulation
+    /// off, for any reason: a trip, the watchdog inside a tick, an implausible sensor, a command
+    /// for 0, the shutdown. 0 if it never did; 0 in the other processes. Acquisition publishes
+    /// a status at once whenever it changes, so a watcher sees every stop.
+    pub stim_off_ns: u64,
     pub lat_count: [u64; HOPS],
     pub lat_p50_ns: [u64; HOPS],
     pub lat_p99_ns: [u64; HOPS],
@@ -111,6 +117,7 @@ uint64 late_wakeups
 uint64 interlock_trips
 uint64 cpu_ns
 uint64 skipped_inputs
+uint64 stim_off_ns
 uint64[5] lat_count
 uint64[5] lat_p50_ns
 uint64[5] lat_p99_ns
@@ -121,7 +128,7 @@ uint32 flags
 "
 );
 
-const _: () = assert!(core::mem::size_of::<Status>() == 296);
+const _: () = assert!(core::mem::size_of::<Status>() == 304);
 
 /// Number of [`Hop`]s; the length of the `lat_*` arrays in [`Status`].
 pub const HOPS: usize = 5;

@@ -1,19 +1,66 @@
-//! Progress bars for the benchmarks that run for a set wall time: `latency` (the baseline chain,
-//! then the pipeline, --duration each) and `soak` (an hour by default). `assist` and `link` finish
-//! in seconds and have none.
+//! Progress bars of the long-running programs, on stderr and drawn only when stderr is a
+//! terminal (indicatif's `ProgressDrawTarget::stderr` hides itself otherwise), so piped or
+//! captured output, and `--json` on stdout, are as they were.
 //!
-//! The bar shows the time gone and left (the runs are timed, so time is their progress) and the
-//! message names the tick rate; it is drawn on stderr only when stderr is a terminal (indicatif's
-//! `ProgressDrawTarget::stderr` hides itself otherwise), so `--json` on stdout and captured
-//! output are as they were. The benchmark process only waits while a run goes: it polls its child
-//! every 100 ms and moves the bar then, and nothing reaches the measured processes.
+//! - [`RunsProgress`]: `fes-offline evaluate`'s Monte Carlo runs done, runs per second and time
+//!   left. It moves once per finished run, from the worker that finished it (an atomic add;
+//!   drawing is rate-limited by indicatif to 20 per second), never inside a run: the runs, their
+//!   seeds and their order of summation do not see it.
+//! - [`Timed`]: the benchmarks that run for a set wall time (`fes-bench latency`, the baseline
+//!   chain then the pipeline, --duration each; `soak`, an hour by default). The runs are timed,
+//!   so time is their progress; the benchmark only polls its child every 100 ms and moves the
+//!   bar then, and nothing reaches the measured processes. (`assist` and `link` finish in
+//!   seconds and have none.)
 
 use std::process::{Child, ExitStatus};
 use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-const TEMPLATE: &str = "{msg} [{elapsed_precise}] {wide_bar} {percent}%, {eta} left";
+const RUNS_TEMPLATE: &str =
+    "{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} runs, {per_sec}, {eta} left";
+
+/// A bar over the Monte Carlo runs of one evaluation.
+#[derive(Debug, Clone)]
+pub struct RunsProgress {
+    bar: ProgressBar,
+}
+
+impl RunsProgress {
+    /// On stderr, hidden when stderr is not a terminal.
+    pub fn stderr(message: &str) -> Self {
+        Self::with_target(message, ProgressDrawTarget::stderr())
+    }
+
+    pub fn with_target(message: &str, target: ProgressDrawTarget) -> Self {
+        let style = ProgressStyle::with_template(RUNS_TEMPLATE).expect("the template is valid");
+        let bar = ProgressBar::with_draw_target(None, target)
+            .with_style(style)
+            .with_message(message.to_owned());
+        Self { bar }
+    }
+
+    /// What `evaluate` calls as each run finishes: `total` runs in all (known only inside
+    /// `evaluate`: the deterministic kinds run once).
+    pub fn run_done(&self, _done: usize, total: usize) {
+        // Runs finish on several threads, so their `done` counts can arrive out of order:
+        // count the calls instead of setting the position.
+        self.bar.set_length(total as u64);
+        self.bar.inc(1);
+    }
+
+    /// Runs counted so far.
+    pub fn position(&self) -> u64 {
+        self.bar.position()
+    }
+
+    /// Removes the bar: the report follows on stdout.
+    pub fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+const TIMED_TEMPLATE: &str = "{msg} [{elapsed_precise}] {wide_bar} {percent}%, {eta} left";
 
 /// How often a waiting benchmark looks at its child and moves the bar.
 const POLL: Duration = Duration::from_millis(100);
@@ -32,7 +79,7 @@ impl Timed {
     }
 
     pub fn with_target(message: String, seconds: f64, target: ProgressDrawTarget) -> Self {
-        let style = ProgressStyle::with_template(TEMPLATE).expect("the template is valid");
+        let style = ProgressStyle::with_template(TIMED_TEMPLATE).expect("the template is valid");
         let len = (seconds.max(0.0) * 1e3) as u64;
         let bar = ProgressBar::with_draw_target(Some(len.max(1)), target)
             .with_style(style)
@@ -134,5 +181,35 @@ mod tests {
         std::thread::sleep(Duration::from_millis(120));
         timed.tick();
         assert_eq!(timed.bar.position(), 50);
+    }
+
+    #[test]
+    fn on_a_terminal_the_bar_shows_runs_rate_and_time_left() {
+        let screen = Screen::default();
+        let target = ProgressDrawTarget::term_like_with_hz(Box::new(screen.clone()), 20);
+        let p = RunsProgress::with_target("paper", target);
+        p.run_done(1, 4);
+        std::thread::sleep(std::time::Duration::from_millis(120));
+        p.run_done(2, 4);
+        let shown = screen.0.lock().unwrap().clone();
+        assert!(shown.contains("paper ["), "{shown}");
+        assert!(shown.contains("2/4 runs, "), "{shown}");
+        assert!(shown.contains("/s, "), "{shown}");
+        assert!(shown.contains(" left"), "{shown}");
+    }
+
+    #[test]
+    fn runs_finishing_on_many_threads_are_all_counted() {
+        let p = RunsProgress::with_target("paper", ProgressDrawTarget::hidden());
+        std::thread::scope(|s| {
+            for _ in 0..4 {
+                s.spawn(|| {
+                    for k in 0..250 {
+                        p.run_done(1000 - k, 1000);
+                    }
+                });
+            }
+        });
+        assert_eq!(p.position(), 1000);
     }
 }
