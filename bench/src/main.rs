@@ -20,14 +20,15 @@ use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
 use serde::Serialize;
 
+use fes_recording::reading::SessionLog;
 use fes_report::figures;
 use fes_report::hops::HopHistograms;
 use fes_runtime::ipc::Ipc;
 use fes_runtime::latency::percentile_distribution;
+use fes_runtime::scratch::Scratch;
 use fes_runtime::shutdown::SUPERVISOR_ENV;
 use fes_shared::config::{TICK_NS, WakeMode};
 use fes_shared::messages::{Process, Status, status_flags};
-use fes_tests::{Namespace, read_recording};
 
 mod assist;
 mod chain;
@@ -267,7 +268,7 @@ struct Baseline {
 }
 
 fn run_baseline(
-    ns: &Namespace,
+    ns: &Scratch,
     out: &Path,
     wall_tick_ns: u64,
     ticks: u64,
@@ -355,7 +356,7 @@ struct PipelineRun {
 }
 
 fn run_pipeline(
-    ns: &Namespace,
+    ns: &Scratch,
     out: &Path,
     rate: f64,
     duration: f64,
@@ -399,7 +400,7 @@ fn run_pipeline(
         .map(|e| e.path())
         .find(|p| p.extension().is_some_and(|e| e == "mcap"))
         .context("the pipeline run left no recording")?;
-    let rec = read_recording(&mcap);
+    let rec = SessionLog::read(&mcap)?;
     let final_of = |p: Process| rec.final_status(p);
     let acq = final_of(Process::Acquisition).context("no final status from acquisition")?;
     let hops = HopHistograms::from_log(&rec);
@@ -545,10 +546,10 @@ fn latency(
     let _stress = stress.then(Stress::start);
 
     eprintln!("baseline chain: {ticks} ticks at {rate} Hz ...");
-    let bns = Namespace::new("benchb");
+    let bns = Scratch::new("benchb");
     let base = run_baseline(&bns, &bdir, wall_tick_ns, ticks, rt, wake)?;
     eprintln!("pipeline: {duration} s at {rate} Hz ...");
-    let pns = Namespace::new("benchp");
+    let pns = Scratch::new("benchp");
     let pipe = run_pipeline(&pns, &pdir, rate, duration, rt, wake)?;
 
     write_histograms(&run_dir, &base, &pipe)?;

@@ -13,9 +13,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 
+use fes_runtime::scratch::Scratch;
 use fes_runtime::shutdown::SUPERVISOR_ENV;
 use fes_shared::config::Config;
-use fes_tests::Namespace;
 
 const PROCESSES: [&str; 4] = [
     "fes-acquisition",
@@ -55,7 +55,7 @@ pub fn run(
     }
     let mut cfg = Config::load(config)?;
     cfg.device.time_scale = time_scale;
-    let ns = Namespace::new("soak");
+    let ns = Scratch::new("soak");
     cfg.session.namespace = ns.name.clone();
     cfg.validate()?;
     std::fs::create_dir_all(out).with_context(|| format!("create {}", out.display()))?;
@@ -110,7 +110,7 @@ impl Drop for Launched {
     }
 }
 
-fn sample(launcher: u32, ns: &Namespace, out: &Path, start: Instant) -> Row {
+fn sample(launcher: u32, ns: &Scratch, out: &Path, start: Instant) -> Row {
     let children = children(launcher);
     let procs = PROCESSES
         .iter()

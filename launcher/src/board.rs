@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use fes_board_sim::spawn::{qemu_command, wait_for_pty};
@@ -19,6 +19,8 @@ use fes_runtime::shutdown::SUPERVISOR_ENV;
 const PTY_TIMEOUT: Duration = Duration::from_secs(10);
 /// How long a board may take to stop after SIGTERM before it is killed.
 pub const STOP_TIMEOUT: Duration = Duration::from_secs(5);
+/// Longest wait, before a board is stopped, for its own log to show stimulation off.
+const OFF_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// Which board `--board` asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -179,10 +181,30 @@ impl Board {
         self.exit
     }
 
-    /// SIGTERM by PID, then waits, then SIGKILL.
+    /// Once the board's log shows stimulation off (at most [`OFF_TIMEOUT`]): SIGTERM by PID,
+    /// then waits, then SIGKILL.
+    ///
+    /// The board turns stimulation off on its own: on acquisition's final drive, or by its link
+    /// watchdog when acquisition died. Stopping an emulated board before it did would take that
+    /// stop, and its line in the log, with it: QEMU on a loaded machine runs its 30 ms of board
+    /// time late (seen: the session ended with the log's last line at 62.5 us).
     pub fn stop(&mut self) -> ExitStatus {
         if let Some(st) = self.poll() {
             return st;
+        }
+        let start = Instant::now();
+        while !log_shows_off(&self.event_log) && start.elapsed() < OFF_TIMEOUT {
+            if let Some(st) = self.poll() {
+                return st;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        if !log_shows_off(&self.event_log) {
+            tracing::warn!(
+                "{}'s log does not show stimulation off {} s after the session ended; stopping it",
+                self.name(),
+                OFF_TIMEOUT.as_secs()
+            );
         }
         let (st, killed) = crate::supervisor::stop_child(&mut self.child, STOP_TIMEOUT, || {});
         self.exit = Some(st);
@@ -209,6 +231,20 @@ impl Drop for Board {
     }
 }
 
+/// Whether the board's event log (JSON lines) ends with pulse width 0: its last complete line
+/// says `"pw_us": 0`, or there is none (the board never changed its pulse width, or wrote no log
+/// yet). The line the board is still writing does not count.
+fn log_shows_off(path: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return true;
+    };
+    let complete = text.rfind('\n').map_or("", |end| &text[..end]);
+    let Some(last) = complete.lines().rfind(|l| !l.trim().is_empty()) else {
+        return true;
+    };
+    serde_json::from_str::<serde_json::Value>(last).is_ok_and(|v| v["pw_us"].as_f64() == Some(0.0))
+}
+
 fn spawn(cmd: &mut Command) -> anyhow::Result<Child> {
     use std::os::unix::process::CommandExt;
     // Its own process group: a Ctrl-C in the terminal reaches only the launcher, which stops
@@ -221,6 +257,28 @@ fn spawn(cmd: &mut Command) -> anyhow::Result<Child> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_board_log_shows_off_only_when_its_last_line_has_pulse_width_0() {
+        let dir = std::env::temp_dir().join(format!("fes-board-log-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let log = dir.join("b.jsonl");
+        assert!(log_shows_off(&log), "no log yet: nothing to wait for");
+        let on = "{\"t_board_us\":1744000,\"pw_us\":62.5,\"reason\":\"command\"}\n";
+        let off = "{\"t_board_us\":1774000,\"pw_us\":0.0,\"reason\":\"watchdog\",\"last_drive_us\":1744000}\n";
+        for (text, shows_off) in [
+            (String::new(), true),
+            (on.to_string(), false),
+            (format!("{on}{off}"), true),
+            // The line being written is not a line yet.
+            (format!("{on}{{\"t_board_us\":17"), false),
+            (format!("{off}{on}"), false),
+        ] {
+            std::fs::write(&log, &text).unwrap();
+            assert_eq!(log_shows_off(&log), shows_off, "{text:?}");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn fault_options_become_the_emulators_options() {

@@ -14,6 +14,7 @@ pub mod ipc_root;
 pub mod latency;
 pub mod logging;
 pub mod rt;
+pub mod scratch;
 pub mod shutdown;
 pub mod startup;
 pub mod status;

@@ -10,8 +10,6 @@ use std::time::{Duration, Instant};
 
 pub use fes_recording::reading::SessionLog;
 use fes_runtime::clock::{monotonic_ns, sleep_until};
-use fes_runtime::ipc::file_prefix;
-use fes_runtime::ipc_root::default_root;
 use fes_shared::messages::Process;
 
 /// Serialises the tests that run a whole pipeline: one pipeline's real-time processes would
@@ -39,59 +37,8 @@ pub fn bin_dir() -> PathBuf {
     dir
 }
 
-/// A namespace of its own for one test; removes every iceoryx2 file of it on drop, also when the
-/// test fails.
-#[derive(Debug)]
-pub struct Namespace {
-    pub name: String,
-    pub dir: PathBuf,
-}
-
-impl Namespace {
-    pub fn new(test: &str) -> Self {
-        let name = format!("t{}_{}", std::process::id(), test);
-        assert!(name.len() <= 32, "namespace {name} too long");
-        let dir = std::env::temp_dir().join(format!("fes-test-{name}"));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        Self { name, dir }
-    }
-
-    /// Every file iceoryx2 left for this namespace: shared memory in /dev/shm and the service,
-    /// node and socket files under the user's private IPC root (`fes_runtime::ipc_root`).
-    pub fn leftover_files(&self) -> Vec<PathBuf> {
-        let prefix = file_prefix(&self.name);
-        let mut found = vec![];
-        for root in [PathBuf::from("/dev/shm"), default_root()] {
-            collect(&root, &prefix, &mut found);
-        }
-        found
-    }
-}
-
-fn collect(dir: &Path, prefix: &str, out: &mut Vec<PathBuf>) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let path = e.path();
-        if e.file_name().to_string_lossy().contains(prefix) {
-            out.push(path.clone());
-        }
-        if e.file_type().is_ok_and(|t| t.is_dir()) {
-            collect(&path, prefix, out);
-        }
-    }
-}
-
-impl Drop for Namespace {
-    fn drop(&mut self) {
-        for f in self.leftover_files() {
-            let _ = std::fs::remove_file(&f).or_else(|_| std::fs::remove_dir_all(&f));
-        }
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
+/// An isolated iceoryx2 namespace and directory that clean up after themselves.
+pub use fes_runtime::scratch::Scratch as Namespace;
 
 /// A running `fes-launch`; killed by PID on drop if it is still running.
 #[derive(Debug)]

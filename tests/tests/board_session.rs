@@ -101,7 +101,17 @@ fn until_stimulating(ns: &Namespace, launch: &Launch, limit: Duration) -> Vec<Sa
         {
             return seen;
         }
-        assert!(start.elapsed() < limit, "no stimulation through the board");
+        assert!(
+            start.elapsed() < limit,
+            "no stimulation through the board: {} samples, the last {:?}",
+            seen.len(),
+            seen.last().map(|s| (
+                s.seq,
+                s.pw_us,
+                format!("flags {:#x}", s.flags),
+                s.trip_reason
+            ))
+        );
         std::thread::sleep(Duration::from_millis(2));
     }
 }

@@ -345,6 +345,25 @@ fn the_closure_follows_features() {
     assert!(m.closure("fes-board-sim").contains("fes-subject"));
 }
 
+/// The test helpers are for tests: a program that links them (the benchmark did, for a scratch
+/// namespace) carries test code and is rebuilt with every test helper's change. Their reusable
+/// part lives in the libraries (`fes_runtime::scratch`).
+#[test]
+fn nothing_but_the_tests_links_the_test_helpers() {
+    let m = Metadata::load();
+    let users: Vec<&String> = m
+        .packages
+        .iter()
+        .filter(|(name, p)| p.workspace && name.as_str() != "fes-tests")
+        .map(|(name, _)| name)
+        .filter(|name| m.closure(name).contains("fes-tests"))
+        .collect();
+    assert!(users.is_empty(), "{users:?} link fes-tests");
+    // The rule looks at the whole workspace, and the closure sees the helpers' own libraries.
+    assert!(m.packages.values().filter(|p| p.workspace).count() > 15);
+    assert!(m.closure("fes-tests").contains("fes-runtime"));
+}
+
 /// fes-about's build script reruns on every commit (the revision it records changes), and all
 /// that depends on it is rebuilt then: only programs may, never a library that the tests or
 /// the processes link (docs/design.md, "Layers").
