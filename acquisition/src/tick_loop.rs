@@ -147,12 +147,17 @@ fn stop_stimulation(
     Result<u64, fes_runtime::ipc::IpcError>,
     u64,
 ) {
-    let off = ports.apply(device, core.shutdown());
+    let off = device.apply(core.shutdown());
     // A board also gets its explicit STOP; its own watchdog covers a failure of this one.
     if let Err(e) = device.stop() {
         warn!("device stop after the shutdown drive: {e}");
     }
     let stopped_at = monotonic_ns();
+    // No status of its own here (it would come between the stop and the final sample, outside
+    // the panic guard): the final status carries the moment.
+    if off.is_ok() && std::mem::take(&mut ports.stimulating) {
+        ports.counters.stim_off_ns = stopped_at;
+    }
     // Best effort: after an IPC failure there may be nobody to send it to.
     let final_sent = ports.samples.publish(core.final_sample(stopped_at));
     if let (Some(link), Some(mut report)) = (&ports.link, device.link_report()) {

@@ -164,10 +164,7 @@ impl Trial {
                 z: zi,
                 truth,
             }
-            .row(path, line_no, &fields)?;
-            if let Some(previous) = rows.last().map(|r: &Row| r.t_s) {
-                check_tick(path, line_no, row.t_s, previous)?;
-            }
+            .row(path, line_no, &fields, rows.last().map(|r: &Row| r.t_s))?;
             rows.push(row);
         }
         if rows.is_empty() {
@@ -295,8 +292,15 @@ struct Columns {
 
 impl Columns {
     /// The row on line `line` of `path`: every value a finite number, the pulse width not
-    /// negative, the true torque optional (an empty field is none).
-    fn row(&self, path: &Path, line: usize, fields: &csv::StringRecord) -> Result<Row, TrialError> {
+    /// negative, the time one tick after the `previous` row's, the true torque optional (an
+    /// empty field is none). Checked in that order: the first fault is the one reported.
+    fn row(
+        &self,
+        path: &Path,
+        line: usize,
+        fields: &csv::StringRecord,
+        previous: Option<f64>,
+    ) -> Result<Row, TrialError> {
         let num = |idx: usize, column: &'static str| -> Result<f64, TrialError> {
             let bad = |message: String| TrialError::BadValue {
                 path: path.into(),
@@ -322,8 +326,12 @@ impl Columns {
                 message: format!("{pw_us} is negative"),
             });
         }
+        let t_s = num(self.t, "t_s")?;
+        if let Some(previous) = previous {
+            check_tick(path, line, t_s, previous)?;
+        }
         Ok(Row {
-            t_s: num(self.t, "t_s")?,
+            t_s,
             pw_us,
             z_nm: num(self.z, "z_nm")?,
             truth_nm: self

@@ -13,8 +13,9 @@
 //! - [`subject`]: the three together behind the device boundary ([`Drive`] in, [`Reading`] out).
 //! - [`fingerprint`]: a hash of a scripted session's readings, to compare targets.
 //!
-//! The model's parameters are a plain [`Params`]; the session config (`fes_shared::config::Subject`)
-//! converts into it, and this crate knows nothing of config files, errors or I/O.
+//! The model's parameters are a plain [`Params`], which is also the session config's `[subject]`
+//! section (`fes_shared::config::Subject`; the optional `serde` feature derives its reading).
+//! The crate itself reads no file and does no I/O.
 
 #![no_std]
 

@@ -229,11 +229,17 @@ fn killing_the_controller_stops_stimulation_at_the_watchdog_and_a_restart_rejoin
                 .all(|s| s.pw_us == 0.0),
             "rep {rep}: stimulation after the stop"
         );
+        // The watchdog tripped after the kill and stayed tripped (latched) until the restart.
+        let after_kill: Vec<&Sample> = obs.seen.iter().filter(|s| s.t_sample_ns > t_kill).collect();
+        let tripped = after_kill
+            .iter()
+            .position(|s| s.flags & sample_flags::WATCHDOG != 0)
+            .unwrap_or_else(|| panic!("rep {rep}: the watchdog did not trip after the kill"));
         assert!(
-            obs.seen
-                .last()
-                .is_some_and(|s| s.flags & sample_flags::WATCHDOG != 0),
-            "rep {rep}: the watchdog did not trip after the kill"
+            after_kill[tripped..]
+                .iter()
+                .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::WATCHDOG != 0),
+            "rep {rep}: the watchdog's trip did not hold"
         );
         // The dead controller's last command may itself have turned stimulation off (pulse
         // width 0 asked for, e.g. a step of the protocol or an estimate missing): then the
@@ -1007,10 +1013,27 @@ fn in_assist_a_dead_estimator_leaves_the_motor_in_charge_and_a_dead_controller_h
     obs.until(Duration::from_secs(3), "a second after the stop", |o| {
         o.seen.iter().filter(|s| s.t_sample_ns > t_off).count() >= 100
     });
-    let held: Vec<&Sample> = obs.seen.iter().filter(|s| s.t_sample_ns > t_off).collect();
+    let after: Vec<&Sample> = obs.seen.iter().filter(|s| s.t_sample_ns > t_off).collect();
+    assert!(
+        after.iter().all(|s| s.pw_us == 0.0),
+        "stimulation after the stop"
+    );
+    // Once the watchdog tripped (at the stop, or just after it when the dead controller's last
+    // command already asked for no FES), the motor holds the arm.
+    let held: Vec<&Sample> = after
+        .into_iter()
+        .skip_while(|s| s.flags & sample_flags::WATCHDOG == 0)
+        .collect();
+    assert!(
+        held.len() >= 90,
+        "the watchdog tripped only {} samples before the end",
+        held.len()
+    );
     assert!(
         held.iter()
-            .all(|s| s.pw_us == 0.0 && s.flags & sample_flags::MOTOR_TORQUE == 0)
+            .all(|s| s.flags & sample_flags::WATCHDOG != 0
+                && s.flags & sample_flags::MOTOR_TORQUE == 0),
+        "the motor did not hold the arm after the watchdog tripped"
     );
     let moved = held
         .iter()

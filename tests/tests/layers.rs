@@ -418,7 +418,6 @@ fn resolved_features(edges: &str) -> BTreeSet<String> {
         .unwrap()
         .lines()
         .map(|l| l.trim_end_matches(" (*)").to_string())
-        .filter(|l| !l.contains("(/"))
         .collect()
 }
 

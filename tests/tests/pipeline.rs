@@ -271,19 +271,19 @@ fn sigterm_to_the_launcher_stops_the_session_safely_and_finishes_the_recording()
         run.stderr
     );
     assert!(run.stderr.contains("stop requested"));
-    // Acquisition stopped first: its stimulation-off line precedes every other process's last line.
-    let off = run
-        .stderr
-        .find("stimulation off")
-        .expect("acquisition reported stimulation off");
-    for other in ["controller:", "estimator:", "recorder:"] {
-        let last = run
-            .stderr
-            .rfind(other)
-            .unwrap_or_else(|| panic!("no log line from {other}"));
+    // Acquisition stopped first: the session's result says when the launcher saw each exit.
+    let exited = |name: &str| {
+        run.result()["processes"]
+            .as_array()
+            .and_then(|ps| ps.iter().find(|p| p["name"] == name))
+            .and_then(|p| p["exited_after_s"].as_f64())
+            .unwrap_or_else(|| panic!("no exit time of {name} in {}", run.result()))
+    };
+    let acquisition = exited("acquisition");
+    for other in ["controller", "estimator", "recorder"] {
         assert!(
-            last > off,
-            "{other} logged its last line before acquisition stopped stimulation"
+            exited(other) > acquisition,
+            "{other} exited before acquisition stopped stimulation"
         );
     }
     let mut rec = read_recording(&run.recording());

@@ -419,7 +419,7 @@ impl Interlock {
 
     /// When a valid command was sent, for the watchdog: its publish stamp (the controller's,
     /// on the same monotonic clock), but no earlier than the sample it answers was sensed and no
-    /// later than now. Counting from the moment the loop *noticed* the command instead would
+    /// later than now (the settling, just after the loop found it). Counting from the moment the loop *noticed* the command instead would
     /// let a wake-up that never came (a controller killed or preempted between its send and
     /// its notify: the loop then finds the command only at the tick's deadline) lengthen the
     /// watchdog by up to a tick. A wrong stamp can only shorten it.

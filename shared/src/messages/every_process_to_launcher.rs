@@ -88,7 +88,8 @@ pub struct Status {
     /// Monotonic time (ns, after the device write) at which acquisition last turned stimulation
     /// off, for any reason: a trip, the watchdog inside a tick, an implausible sensor, a command
     /// for 0, the shutdown. 0 if it never did; 0 in the other processes. Acquisition publishes
-    /// a status at once whenever it changes, so a watcher sees every stop.
+    /// a status at once whenever it changes (the shutdown's goes in the final status), so a
+    /// watcher that keeps up with the topic sees every stop.
     pub stim_off_ns: u64,
     pub lat_count: [u64; HOPS],
     pub lat_p50_ns: [u64; HOPS],
