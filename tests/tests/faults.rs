@@ -105,6 +105,21 @@ impl Observer {
             .find(|&off| off > t)
     }
 
+    /// Waits (at most 5 s) for [`Self::stimulation_off_after`] `t`.
+    fn until_stimulation_off_after(&mut self, t: u64) -> u64 {
+        let start = Instant::now();
+        loop {
+            if let Some(off) = self.stimulation_off_after(t) {
+                return off;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(5),
+                "stimulation never stopped"
+            );
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
     /// Waits until acquisition applies at least `pw_us` (a stimulation is under way).
     fn until_stimulating(&mut self, pw_us: f64) {
         let from = self.seen.len();
@@ -340,17 +355,7 @@ fn a_last_command_without_its_wake_up_does_not_lengthen_the_watchdog() {
             }
             obs.drain();
         };
-        let start = Instant::now();
-        let t_off = loop {
-            if let Some(t) = obs.stimulation_off_after(t_last) {
-                break t;
-            }
-            assert!(
-                start.elapsed() < Duration::from_secs(5),
-                "rep {rep}: stimulation never stopped"
-            );
-            std::thread::sleep(Duration::from_millis(2));
-        };
+        let t_off = obs.until_stimulation_off_after(t_last);
         // The late command was applied (it answered its sample), then nothing: the samples
         // sensed after the stop show none.
         obs.until(Duration::from_secs(2), "samples after the stop", |o| {
@@ -999,17 +1004,7 @@ fn in_assist_a_dead_estimator_leaves_the_motor_in_charge_and_a_dead_controller_h
     let elbow_before = obs.seen.last().unwrap().elbow_rad;
     let controller = procs.iter_mut().find(|p| p.process == Process::Controller);
     let t_kill = controller.unwrap().kill9();
-    let start = Instant::now();
-    let t_off = loop {
-        if let Some(t) = obs.stimulation_off_after(t_kill) {
-            break t;
-        }
-        assert!(
-            start.elapsed() < Duration::from_secs(5),
-            "stimulation never stopped"
-        );
-        std::thread::sleep(Duration::from_millis(2));
-    };
+    let t_off = obs.until_stimulation_off_after(t_kill);
     obs.until(Duration::from_secs(3), "a second after the stop", |o| {
         o.seen.iter().filter(|s| s.t_sample_ns > t_off).count() >= 100
     });

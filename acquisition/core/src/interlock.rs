@@ -632,6 +632,20 @@ mod tests {
         })
     }
 
+    /// Settles at `now` the controller's command `c` for the sample sensed at `sample_t`, the
+    /// command's stamps as given.
+    fn settle(il: &mut Interlock, now: u64, sample_t: u64, c: &Command) -> Verdict {
+        il.step(Tick {
+            now_ns: now,
+            sample_t_ns: sample_t,
+            answer: Some(Answer {
+                command: c,
+                publisher: CONTROLLER,
+            }),
+            reading: &ok_reading(),
+        })
+    }
+
     fn step(il: &mut Interlock, t: u64, c: Option<Command>) -> Verdict {
         step_from(il, t, c, CONTROLLER, &ok_reading())
     }
@@ -756,19 +770,12 @@ mod tests {
         let sensed = t + 10 * MS;
         let sent = sensed + MS / 2;
         let noticed = sensed + 9 * MS + 800_000;
-        let v = il.step(Tick {
-            now_ns: noticed,
-            sample_t_ns: sensed,
-            answer: Some(Answer {
-                command: &Command {
-                    t_sample_ns: sensed,
-                    t_publish_ns: sent,
-                    ..cmd(200.0)
-                },
-                publisher: CONTROLLER,
-            }),
-            reading: &ok_reading(),
-        });
+        let command = Command {
+            t_sample_ns: sensed,
+            t_publish_ns: sent,
+            ..cmd(200.0)
+        };
+        let v = settle(&mut il, noticed, sensed, &command);
         assert_eq!((v.drive.pw_us, v.reason), (200.0, Reason::None));
         assert_eq!(il.watchdog_expiry_ns(), Some(sent + limits().watchdog_ns));
         // Nothing after it: the tick 30 ms after the send (and before 30 ms after the notice)
@@ -788,15 +795,7 @@ mod tests {
                 t_publish_ns: stamp,
                 ..cmd(200.0)
             };
-            il.step(Tick {
-                now_ns: t + 12 * MS,
-                sample_t_ns: t + 10 * MS,
-                answer: Some(Answer {
-                    command: &command,
-                    publisher: CONTROLLER,
-                }),
-                reading: &ok_reading(),
-            });
+            settle(&mut il, t + 12 * MS, t + 10 * MS, &command);
             assert_eq!(
                 il.watchdog_expiry_ns(),
                 Some(t + counted_from + limits().watchdog_ns),
@@ -1239,15 +1238,7 @@ mod tests {
             t_sample_ns: t,
             ..cmd(200.0)
         };
-        let v = il.step(Tick {
-            now_ns: t + 10 * MS,
-            sample_t_ns: t + 10 * MS,
-            answer: Some(Answer {
-                command: &c,
-                publisher: CONTROLLER,
-            }),
-            reading: &ok_reading(),
-        });
+        let v = settle(&mut il, t + 10 * MS, t + 10 * MS, &c);
         assert_eq!((v.drive.pw_us, v.reason), (0.0, Reason::WrongSample));
     }
 
