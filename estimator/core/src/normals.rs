@@ -129,10 +129,10 @@ fn slow(t: &Tables, mut rng: Pcg64Mcg, mut layer: usize, mut x: f64) -> (f64, Pc
 /// Fills `out` with independent standard normal variates drawn from `rng`, with the `code` build
 /// (both give the same bits).
 ///
-/// The stream is defined by blocks of four variates: two 64-bit outputs give four 32-bit
+/// The stream is defined by blocks of eight variates: four 64-bit outputs give eight 32-bit
 /// candidates; the accepted ones are final, then each rejected one, in order, is settled by
-/// [`slow`] with fresh outputs. A last block of fewer than four still draws two outputs and keeps
-/// the first candidates.
+/// [`slow`] with fresh outputs. A last block of fewer than eight still draws four outputs and
+/// keeps the first candidates.
 pub fn fill(rng: &mut Pcg64Mcg, out: &mut [f64], code: Code) {
     let t = &*TABLES;
     let whole = out.len() - out.len() % BLOCK;
@@ -160,14 +160,23 @@ fn normal_blocks(t: &Tables, mut g: Pcg64Mcg, out: &mut [f64]) -> Pcg64Mcg {
     g
 }
 
-/// Variates per block: four 32-bit candidates from two 64-bit outputs.
-pub const BLOCK: usize = 4;
+/// Variates per block: eight 32-bit candidates from four 64-bit outputs (eight, not four, so
+/// that the AVX2 build takes the layers of a whole block from one vector instruction).
+pub const BLOCK: usize = 8;
 
-/// The four candidates of two 64-bit outputs, in stream order.
+/// The 64-bit outputs of one block.
+pub(crate) const OUTPUTS: usize = BLOCK / 2;
+
+/// The 64-bit outputs of one block, in stream order.
 #[inline(always)]
-pub(crate) fn block_bits(g: &mut Pcg64Mcg) -> [u32; BLOCK] {
-    let (b0, b1) = (g.next_u64(), g.next_u64());
-    [b0 as u32, (b0 >> 32) as u32, b1 as u32, (b1 >> 32) as u32]
+pub(crate) fn block_outputs(g: &mut Pcg64Mcg) -> [u64; OUTPUTS] {
+    std::array::from_fn(|_| g.next_u64())
+}
+
+/// The candidates of a block's outputs, in stream order: the low then the high half of each.
+#[inline(always)]
+pub(crate) fn candidates(o: [u64; OUTPUTS]) -> [u32; BLOCK] {
+    std::array::from_fn(|l| (o[l / 2] >> (32 * (l % 2))) as u32)
 }
 
 /// Settles the candidates of `bits` whose bit in `accepted` is clear (lane order), after the
@@ -197,7 +206,7 @@ pub(crate) fn settle(
 /// One block with the baseline instructions.
 #[inline(always)]
 fn block_baseline(t: &Tables, g: &mut Pcg64Mcg, out: &mut [f64; BLOCK]) {
-    let bits = block_bits(g);
+    let bits = candidates(block_outputs(g));
     let mut accepted = 0;
     for (l, (o, b)) in out.iter_mut().zip(bits).enumerate() {
         let (ok, x) = match fast(t, b) {
@@ -301,8 +310,8 @@ mod tests {
             out
         };
         assert_eq!(draw(&[250, 250]), draw(&[250, 250]));
-        // Even-sized batches consume the generator the same way however they are cut.
-        assert_eq!(draw(&[500]), draw(&[100, 400]));
+        // Batches of whole blocks consume the generator the same way however they are cut.
+        assert_eq!(draw(&[504]), draw(&[104, 400]));
         assert_ne!(draw(&[500])[..250], draw(&[500])[250..]);
     }
 }

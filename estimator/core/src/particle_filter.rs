@@ -274,16 +274,21 @@ impl ParticleFilter {
         self.w.iter_mut().for_each(|w| *w /= weight_sum);
         let step = 1.0 / n as f64;
         let mut u = self.rng.random::<f64>() * step;
-        let (mut i, mut cum) = (0, self.w[0]);
+        // Every array cut to n, so that the indexing below needs no bounds checks.
+        let w = &self.w[..n];
+        let (x, h) = (self.x.each_ref().map(|v| &v[..n]), &self.h[..n]);
+        let mut into_x = self.scratch_x.each_mut().map(|v| &mut v[..n]);
+        let into_h = &mut self.scratch_h[..n];
+        let (mut i, mut cum) = (0, w[0]);
         for k in 0..n {
             while u > cum && i + 1 < n {
                 i += 1;
-                cum += self.w[i];
+                cum += w[i];
             }
-            for j in 0..4 {
-                self.scratch_x[j][k] = self.x[j][i];
+            for (into, from) in into_x.iter_mut().zip(&x) {
+                into[k] = from[i];
             }
-            self.scratch_h[k] = self.h[i];
+            into_h[k] = h[i];
             u += step;
         }
         std::mem::swap(&mut self.x, &mut self.scratch_x);

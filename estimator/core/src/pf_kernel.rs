@@ -74,24 +74,23 @@ pub(crate) fn step(
     code: Code,
     s: &PfSettings,
     log_norm: f64,
-    p: Particles<'_>,
+    mut p: Particles<'_>,
     sample: Sample<'_>,
 ) -> WeightSums {
     match code {
         #[cfg(target_arch = "x86_64")]
         Code::Avx2 => crate::avx2::step(s, log_norm, p, sample),
-        _ => body(s, log_norm, p, sample),
+        _ => {
+            advance(s, log_norm, &mut p, sample);
+            weighted_sums(p.w, p.h, p.x.each_ref().map(|v| &v[..]))
+        }
     }
 }
 
-/// The step, inlined into each build (see [`crate::avx2`]).
+/// Eqs. 4, 5, 7 and 8 and the weights relative to the largest, inlined into each build (see
+/// [`crate::avx2`]); the weights are `p.w`.
 #[inline(always)]
-pub(crate) fn body(
-    s: &PfSettings,
-    log_norm: f64,
-    p: Particles<'_>,
-    sample: Sample<'_>,
-) -> WeightSums {
+pub(crate) fn advance(s: &PfSettings, log_norm: f64, p: &mut Particles<'_>, sample: Sample<'_>) {
     let n = p.h.len();
     let Sample {
         pw_us,
@@ -145,57 +144,89 @@ pub(crate) fn body(
         log_w.fill(0.0);
         0.0
     };
-    let w = &mut p.w[..n];
-    for (w, lw) in w.iter_mut().zip(log_w.iter_mut()) {
+    for (w, lw) in p.w[..n].iter_mut().zip(log_w.iter_mut()) {
         *lw -= shift;
         *w = fast_exp::exp(*lw);
     }
-    weighted_sums(&*w, &*h, [a, b, c, d])
 }
 
 /// `sum w`, `sum w^2`, `sum w h` and `sum w x` for each parameter, in [`LANES`] interleaved
 /// partial sums (the rest first, then whole groups of lanes) added in a fixed order at the end.
+/// The AVX2 build writes the same loop out in intrinsics ([`crate::avx2`]): the compiler
+/// vectorised this one across the seven sums, with shuffles, at three times the instructions.
 #[inline(always)]
-fn weighted_sums(w: &[f64], h: &[f64], x: [&[f64]; 4]) -> WeightSums {
+pub(crate) fn weighted_sums<'a>(w: &'a [f64], h: &'a [f64], x: [&'a [f64]; 4]) -> WeightSums {
     let n = w.len();
     let (h, [a, b, c, d]) = (&h[..n], x.map(|v| &v[..n]));
-    let mut acc = [[0.0; LANES]; 7];
     let full = n - n % LANES;
+    let mut s = Sums::default();
     for i in full..n {
-        let (l, wi) = (i - full, w[i]);
-        acc[0][l] = wi;
-        acc[1][l] = wi * wi;
-        acc[2][l] = wi * h[i];
-        acc[3][l] = wi * a[i];
-        acc[4][l] = wi * b[i];
-        acc[5][l] = wi * c[i];
-        acc[6][l] = wi * d[i];
+        s.first(i - full, w[i], h[i], [a[i], b[i], c[i], d[i]]);
     }
-    for base in (0..full).step_by(LANES) {
-        let group = |v: &[f64]| -> [f64; LANES] {
-            v[base..base + LANES].try_into().expect("a whole group")
-        };
-        let (w, h, a, b, c, d) = (group(w), group(h), group(a), group(b), group(c), group(d));
+    let g = |v: &'a [f64]| v[..full].as_chunks::<LANES>().0;
+    let columns = g(w).iter().zip(g(h)).zip(g(a)).zip(g(b));
+    for ((((w, h), a), b), (c, d)) in columns.zip(g(c).iter().zip(g(d))) {
         for l in 0..LANES {
-            acc[0][l] += w[l];
-            acc[1][l] += w[l] * w[l];
-            acc[2][l] += w[l] * h[l];
-            acc[3][l] += w[l] * a[l];
-            acc[4][l] += w[l] * b[l];
-            acc[5][l] += w[l] * c[l];
-            acc[6][l] += w[l] * d[l];
+            s.weight[l] += w[l];
+            s.weight_sq[l] += w[l] * w[l];
+            s.tau[l] += w[l] * h[l];
+            s.a[l] += w[l] * a[l];
+            s.b[l] += w[l] * b[l];
+            s.c[l] += w[l] * c[l];
+            s.d[l] += w[l] * d[l];
         }
     }
-    let total = |s: [f64; LANES]| ((s[0] + s[1]) + s[2]) + s[3];
-    WeightSums {
-        weight: total(acc[0]),
-        weight_sq: total(acc[1]),
-        tau: total(acc[2]),
-        x: [total(acc[3]), total(acc[4]), total(acc[5]), total(acc[6])],
+    s.total()
+}
+
+/// The partial sums of [`weighted_sums`], one array of lanes per sum.
+#[derive(Default)]
+pub(crate) struct Sums {
+    pub(crate) weight: [f64; LANES],
+    pub(crate) weight_sq: [f64; LANES],
+    pub(crate) tau: [f64; LANES],
+    pub(crate) a: [f64; LANES],
+    pub(crate) b: [f64; LANES],
+    pub(crate) c: [f64; LANES],
+    pub(crate) d: [f64; LANES],
+}
+
+impl Sums {
+    /// Lane `l` starts at particle `(w, h, x)`'s terms (the particles left over after the whole
+    /// groups go first, one per lane).
+    #[inline(always)]
+    pub(crate) fn first(&mut self, l: usize, w: f64, h: f64, x: Params) {
+        self.weight[l] = w;
+        self.weight_sq[l] = w * w;
+        self.tau[l] = w * h;
+        self.a[l] = w * x[0];
+        self.b[l] = w * x[1];
+        self.c[l] = w * x[2];
+        self.d[l] = w * x[3];
+    }
+
+    /// The lanes added in a fixed order.
+    #[inline(always)]
+    pub(crate) fn total(&self) -> WeightSums {
+        let total = |s: [f64; LANES]| ((s[0] + s[1]) + s[2]) + s[3];
+        WeightSums {
+            weight: total(self.weight),
+            weight_sq: total(self.weight_sq),
+            tau: total(self.tau),
+            x: [
+                total(self.a),
+                total(self.b),
+                total(self.c),
+                total(self.d),
+            ],
+        }
     }
 }
 
-/// The largest element (NEG_INFINITY if none), as [`LANES`] interleaved maxima.
+/// The largest element (NEG_INFINITY if none), as [`LANES`] interleaved maxima. The comparison
+/// is written out (not `f64::max`, which ignores a NaN at the cost of two more instructions per
+/// element) so that it is one vector max per group: a NaN among the log weights then propagates
+/// or not depending on its place, and a NaN weight makes the step's sums NaN either way.
 #[inline(always)]
 fn lanes_max(v: &[f64]) -> f64 {
     let mut m = [f64::NEG_INFINITY; LANES];
@@ -205,7 +236,7 @@ fn lanes_max(v: &[f64]) -> f64 {
     }
     for c in chunks {
         for l in 0..LANES {
-            m[l] = m[l].max(c[l]);
+            m[l] = if c[l] > m[l] { c[l] } else { m[l] };
         }
     }
     m.into_iter().fold(f64::NEG_INFINITY, f64::max)
