@@ -122,9 +122,7 @@ pub const UNLIKE: Preset = Preset {
 
 /// The preset called `name`.
 pub fn preset(name: &str) -> Result<Preset, UnknownPreset> {
-    PRESETS
-        .iter()
-        .chain([&UNLIKE])
+    all_presets()
         .find(|p| p.name == name)
         .copied()
         .ok_or_else(|| UnknownPreset(name.into()))
@@ -170,6 +168,11 @@ pub fn simulate(name: &str, seed: u64) -> Result<Trial, UnknownPreset> {
         seed,
         paper_protocol().cycles,
     ))
+}
+
+/// Every preset `simulate` knows: [`PRESETS`], then [`UNLIKE`].
+pub fn all_presets() -> impl Iterator<Item = &'static Preset> {
+    PRESETS.iter().chain([&UNLIKE])
 }
 
 /// Runs the virtual subject of `preset` through `cycles` cycles of the paper's protocol.

@@ -12,9 +12,9 @@ pub struct CommonArgs {
     /// iceoryx2 namespace, overriding session.namespace (each concurrent session needs its own).
     #[arg(long)]
     pub namespace: Option<String>,
-    /// Log level (error, warn, info, debug, trace) or a tracing filter such as
-    /// `info,fes_estimator=debug` [default: $RUST_LOG if set, else info].
-    #[arg(long)]
+    /// Log level, or any tracing filter such as `info,fes_estimator=debug` [default: $RUST_LOG
+    /// if set, else info].
+    #[arg(long, value_parser = LogLevel)]
     pub log_level: Option<String>,
     /// Device source, overriding device.source: `virtual`, `serial` or `replay:<file.mcap>`.
     #[arg(long)]
@@ -25,6 +25,34 @@ pub struct CommonArgs {
     /// Replay pace, overriding device.replay_pace.
     #[arg(long, value_enum)]
     pub replay_pace: Option<fes_shared::config::ReplayPace>,
+}
+
+/// `--log-level`: the five levels are what --help and the completions offer, but any tracing
+/// filter is taken as it is (checked where the logging starts, which names the bad directive).
+/// So not a `ValueEnum`, which would refuse the filters.
+#[derive(Debug, Clone, Copy)]
+struct LogLevel;
+
+impl clap::builder::TypedValueParser for LogLevel {
+    type Value = String;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<String, clap::Error> {
+        clap::builder::StringValueParser::new().parse_ref(cmd, arg, value)
+    }
+
+    fn possible_values(
+        &self,
+    ) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
+        let levels = ["error", "warn", "info", "debug", "trace"];
+        Some(Box::new(
+            levels.into_iter().map(clap::builder::PossibleValue::new),
+        ))
+    }
 }
 
 impl CommonArgs {

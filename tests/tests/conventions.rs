@@ -131,6 +131,80 @@ fn completions_and_man_pages_come_from_each_programs_own_options() {
 }
 
 /// A recording of a calibration and three estimates, the last with `tau_pf_nm = last`.
+/// The values bash's completion offers after `option` (its `compgen -W "..."` line).
+fn completed_values(script: &str, option: &str) -> Vec<String> {
+    let case = format!("{option})");
+    // The line right after the option's case.
+    let mut lines = script.lines().skip_while(|l| l.trim() != case);
+    lines
+        .nth(1)
+        .and_then(|l| l.trim().strip_prefix("COMPREPLY=($(compgen -W \""))
+        .and_then(|l| l.split('"').next())
+        .unwrap_or_else(|| panic!("no completion of {option}"))
+        .split_whitespace()
+        .map(String::from)
+        .collect()
+}
+
+#[test]
+fn every_option_with_a_fixed_set_of_values_lists_them_in_help_and_completions() {
+    let kinds = fes_shared::config::EstimatorKind::ALL.map(|k| k.name());
+    let presets: Vec<_> = fes_offline::simulate::all_presets()
+        .map(|p| p.name)
+        .collect();
+    let levels = ["error", "warn", "info", "debug", "trace"];
+    let cases: [(&str, &[&str], &str, &[&str]); 6] = [
+        ("fes-offline", &["evaluate"], "--kind", &kinds),
+        ("fes-offline", &["simulate"], "--preset", &presets),
+        ("fes-launch", &[], "--log-level", &levels),
+        ("fes-launch", &[], "--board", &["sim", "qemu"]),
+        (
+            "fes-launch",
+            &[],
+            "--replay-pace",
+            &["recorded", "lockstep"],
+        ),
+        ("fes-bench", &["latency"], "--wake", &["event", "hybrid"]),
+    ];
+    for (program, sub, option, values) in cases {
+        let help = text(&run(program, &[sub, &["--help"]].concat()).stdout);
+        let script = text(&run(program, &["--completions", "bash"]).stdout);
+        let mut offered = completed_values(&script, option);
+        offered.sort();
+        let mut want: Vec<String> = values.iter().map(|v| v.to_string()).collect();
+        want.sort();
+        assert_eq!(offered, want, "{program} {sub:?} {option}: completions");
+        let listed = help
+            .split(&format!("\n      {option} <"))
+            .nth(1)
+            .and_then(|h| h.split("\n      --").next())
+            .unwrap_or_else(|| panic!("{program} {sub:?} --help has no {option}"));
+        for v in values {
+            assert!(
+                listed.contains(&format!("- {v}:"))
+                    || listed.contains(&format!(" {v},"))
+                    || listed.contains(&format!(" {v}]")),
+                "{program} {sub:?} --help does not list {v} for {option}: {listed}"
+            );
+        }
+    }
+    // A misspelt value is refused before anything runs, with the list (exit status 2, clap's).
+    let out = run(
+        "fes-offline",
+        &["simulate", "--preset", "mid", "--out", "/nowhere.csv"],
+    );
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
+    assert!(
+        text(&out.stderr).contains("mild, moderate, strong"),
+        "{out:?}"
+    );
+    // --log-level offers the levels but still takes any tracing filter.
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/default.toml");
+    let filter = ["--log-level", "info,fes_estimator=debug", "--print-config"];
+    let out = run("fes-launch", &[&filter[..], &["--config", config]].concat());
+    assert!(out.status.success(), "{out:?}");
+}
+
 fn recording(path: &Path, last: f64) {
     let mut rec = Recording::create(path, "none".parse().unwrap(), 0).unwrap();
     let mut cal = rec.add_channel::<Calibration>().unwrap();

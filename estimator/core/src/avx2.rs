@@ -19,7 +19,9 @@ use std::arch::x86_64::{
 
 use rand_pcg::Pcg64Mcg;
 
-use crate::normals::{BLOCK, LAYER_BITS, LAYERS, OUTPUTS, Tables, block_outputs, candidates, settle};
+use crate::normals::{
+    BLOCK, LAYER_BITS, LAYERS, OUTPUTS, Tables, block_outputs, candidates, settle,
+};
 use crate::particle_filter::PfSettings;
 #[cfg(doc)]
 use crate::pf_kernel::Code;
@@ -39,7 +41,12 @@ pub(crate) fn step(
 }
 
 #[target_feature(enable = "avx2")]
-fn step_avx2(s: &PfSettings, log_norm: f64, mut p: Particles<'_>, sample: Sample<'_>) -> WeightSums {
+fn step_avx2(
+    s: &PfSettings,
+    log_norm: f64,
+    mut p: Particles<'_>,
+    sample: Sample<'_>,
+) -> WeightSums {
     advance(s, log_norm, &mut p, sample);
     weighted_sums(p.w, p.h, p.x.each_ref().map(|v| &v[..]))
 }

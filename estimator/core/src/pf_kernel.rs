@@ -213,12 +213,7 @@ impl Sums {
             weight: total(self.weight),
             weight_sq: total(self.weight_sq),
             tau: total(self.tau),
-            x: [
-                total(self.a),
-                total(self.b),
-                total(self.c),
-                total(self.d),
-            ],
+            x: [total(self.a), total(self.b), total(self.c), total(self.d)],
         }
     }
 }

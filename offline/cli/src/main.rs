@@ -6,11 +6,12 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
+use clap::builder::{PossibleValue, PossibleValuesParser};
 use clap::{Parser, Subcommand};
 
 use fes_about::progress::RunsProgress;
 use fes_offline::evaluate::{Kind, Options, evaluate};
-use fes_offline::simulate::{simulate, to_csv};
+use fes_offline::simulate::{all_presets, simulate, to_csv};
 use fes_offline::trial::Trial;
 use fes_shared::config::Config;
 
@@ -37,9 +38,8 @@ enum Cmd {
         /// Seed of the first run (run r uses a seed derived from it and r).
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Estimator kind: paper (particle filter), kalman (Kalman filter over a, c), adaptive
-        /// (activation-lag models with Kalman filters over a, c; the recommended one) or static.
-        #[arg(long, default_value = "paper")]
+        /// Estimator kind.
+        #[arg(long, value_enum, default_value_t = Kind::Paper)]
         kind: Kind,
         /// Config whose [estimator] section sets the filter (defaults: the paper's values).
         #[arg(long)]
@@ -57,11 +57,9 @@ enum Cmd {
     },
     /// Write a trial of the virtual subject through the paper's protocol as CSV.
     Simulate {
-        /// Subject: mild (Ding's published fatigue rates), moderate (x5), strong (x15); or one
-        /// unlike the virtual subject: s-curve, delayed, fast-fatigue, slow-recovery, moving,
-        /// noisy, unlike (all of them). `fes_offline::simulate::PRESETS` lists what each
-        /// changes.
-        #[arg(long)]
+        /// Subject: the paper's three fatigue presets, or one unlike the virtual subject
+        /// (`fes_offline::simulate::PRESETS` says what each changes).
+        #[arg(long, value_parser = presets())]
         preset: String,
         #[arg(long, default_value_t = 1)]
         seed: u64,
@@ -69,6 +67,12 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// `--preset`'s values, each with what it changes: --help and the completions list them, and a
+/// misspelt one is refused with the list.
+fn presets() -> PossibleValuesParser {
+    PossibleValuesParser::new(all_presets().map(|p| PossibleValue::new(p.name).help(p.what)))
 }
 
 fn run(command: Cmd) -> anyhow::Result<()> {

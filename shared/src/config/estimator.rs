@@ -26,8 +26,10 @@ impl Default for Estimator {
     }
 }
 
-/// Which estimator answers each sample after calibration (`estimator.kind`).
+/// Which estimator answers each sample after calibration (`estimator.kind`; `--kind` of
+/// `fes-offline evaluate`, whose --help and completions list the variants with these lines).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum EstimatorKind {
     /// The particle filter of eqs. 3-11 as the paper gives it.
