@@ -36,7 +36,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         // A replay republishes recorded samples: no device, nothing is stimulated.
         Source::Replay(_) => return replay::run(cfg, &rt, &started.shutdown),
         Source::Virtual => Box::new(VirtualSubject::new(&cfg.subject, cfg.session.seed)),
-        Source::Serial => Box::new(SerialDevice::open(&cfg.device.serial)?),
+        Source::Serial => Box::new(SerialDevice::open(&cfg.device.serial, &cfg.safety)?),
     };
     tick_loop::run(cfg, device, &rt, &started.shutdown)
 }

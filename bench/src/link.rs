@@ -174,7 +174,10 @@ fn board_pings(pty: &str, pings: u64) -> anyhow::Result<Histogram<u64>> {
         path: pty.to_string(),
         ..Default::default()
     };
-    let mut dev = SerialDevice::open(&cfg).with_context(|| format!("the board on {pty}"))?;
+    // The default safety section: these pings never drive the motor.
+    let safety = fes_shared::config::Safety::default();
+    let mut dev =
+        SerialDevice::open(&cfg, &safety).with_context(|| format!("the board on {pty}"))?;
     let mut h = histogram();
     for i in 0..pings {
         let ns = dev.round_trip(0x5000_0000 | i as u32)?;

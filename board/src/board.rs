@@ -248,6 +248,9 @@ impl<H: Hardware> Board<H> {
             link_watchdog_ms: c.link_watchdog_ms,
             tick_us: fes_link::TICK_US,
             samples_per_tick: fes_link::SAMPLES_PER_TICK,
+            // The very value check_drive enforces (the config's N.m converted once), so that a
+            // host capping at it is never rejected.
+            motor_max_mnm: self.limits.motor_max_mnm.unsigned_abs(),
         }));
         out
     }

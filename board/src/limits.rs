@@ -40,7 +40,8 @@ pub struct BoardConfig {
     /// No accepted Drive for this long while armed: pulse width 0 at once, latched, ms of board
     /// time; 1..=[`HARD_MAX_WATCHDOG_MS`].
     pub link_watchdog_ms: u16,
-    /// Largest motor torque magnitude a Drive may ask for, N.m; a Drive asking more is rejected.
+    /// Largest motor torque magnitude a Drive may ask for, N.m; a Drive asking more is rejected
+    /// (the host knows the limit from BoardInfo and caps its torque there).
     pub motor_max_nm: f32,
     /// Plausible elbow angle range, rad: a sample outside it trips the board (sensor fault).
     pub elbow_min_rad: f32,

@@ -62,6 +62,7 @@ fn a_corrupted_drive_never_moves_the_pulse_width() {
 fn hello_over_the_wire_gets_board_info_with_the_limits() {
     let mut board = common::board(BoardConfig {
         pw_ceiling_us: 350,
+        motor_max_nm: 7.25,
         ..BoardConfig::default()
     });
     let replies: Vec<_> = bytes(&common::hello(0xC0FFEE))
@@ -77,6 +78,7 @@ fn hello_over_the_wire_gets_board_info_with_the_limits() {
             assert_eq!(i.link_watchdog_ms, 30);
             assert_eq!(i.tick_us, 10_000);
             assert_eq!(i.samples_per_tick, 10);
+            assert_eq!(i.motor_max_mnm, 7_250);
         }
         _ => panic!("{replies:?}"),
     }

@@ -231,6 +231,8 @@ fn firmware_under_qemu_stops_stimulation_at_the_link_watchdog() {
     assert_eq!(info.protocol_version, PROTOCOL_VERSION);
     assert_eq!(info.board_kind, BoardKind::QemuEmulation);
     assert_eq!((info.tick_us, info.samples_per_tick), (10_000, 10));
+    // The firmware runs fes-board's default limits: 10 N.m for the motor.
+    assert_eq!(info.motor_max_mnm, 10_000);
     let watchdog_us = u64::from(info.link_watchdog_ms) * 1000;
     let pw_us: u16 = 200;
     assert!(pw_us <= info.pw_ceiling_us);

@@ -202,6 +202,41 @@ fn the_hard_ceiling_is_the_most_any_board_applies() {
     assert_eq!(rig.board.state(), State::Armed);
 }
 
+/// The host caps its torque at the motor limit BoardInfo announces: that torque itself is
+/// applied, either sign, and one mN.m more is rejected.
+#[test]
+fn the_announced_motor_limit_is_accepted_and_one_mnm_more_rejected() {
+    let mut rig = Rig::new(BoardConfig {
+        motor_max_nm: 4.5,
+        ..quick()
+    });
+    let Some(Frame::BoardInfo(info)) = rig.replies.first().copied() else {
+        panic!("no BoardInfo for the Hello: {:?}", rig.replies);
+    };
+    assert_eq!(info.motor_max_mnm, 4_500);
+    let max = i32::try_from(info.motor_max_mnm).unwrap();
+    for (mnm, accepted) in [
+        (max, true),
+        (-max, true),
+        (max + 1, false),
+        (-max - 1, false),
+    ] {
+        let (r, t) = rig.next_reading();
+        let out = rig.frame(
+            t,
+            &Frame::Drive(Drive {
+                seq: r.seq,
+                pw_x10us: 0,
+                motor_mnm: mnm,
+                flags: DriveFlags::MOTOR_TORQUE | DriveFlags::ARM,
+            }),
+        );
+        assert_eq!(out.frame.is_none(), accepted, "{mnm} mN.m: {:?}", out.frame);
+    }
+    // The last accepted torque is in force; the rejected ones changed nothing.
+    assert_eq!(rig.board.motor(), Motor::Torque { mnm: -max });
+}
+
 /// Every kind of bad Drive: rejected, counted, nacked with its reason, and none feeds the
 /// watchdog, which fires at the last *valid* Drive + watchdog while bad ones keep coming.
 #[test]

@@ -31,7 +31,9 @@ impl BoardKind {
 
 /// The board's answer to [`crate::Hello`]: who it is and the limits it enforces on its own.
 ///
-/// Layout frozen across protocol versions (see [`crate::PROTOCOL_VERSION`]).
+/// Its version-1 fields keep their offsets in every protocol version, and later fields are only
+/// ever appended (see [`crate::PROTOCOL_VERSION`]), so that a host can always tell a board of
+/// another version: by its `protocol_version`, or by a body of another length.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BoardInfo {
     /// The board's [`crate::PROTOCOL_VERSION`]; the host refuses to start when it differs.
@@ -51,14 +53,23 @@ pub struct BoardInfo {
     pub tick_us: u32,
     /// Sensor samples averaged per tick ([`crate::SAMPLES_PER_TICK`]).
     pub samples_per_tick: u8,
+    /// The largest motor torque magnitude the board accepts, mN.m (the unit of
+    /// [`crate::Drive::motor_mnm`]): it rejects a whole Drive with MOTOR_TORQUE that asks more,
+    /// so the host caps its torque here. Since protocol version 2.
+    pub motor_max_mnm: u32,
 }
 
 impl BoardInfo {
     pub const KIND: u8 = 0x02;
     /// protocol_version u16 @0, firmware_version [u8; 3] @2, board_kind u8 @5, nonce u32 @6,
     /// pw_ceiling_us u16 @10, slew_up_us_per_10ms u16 @12, link_watchdog_ms u16 @14,
-    /// tick_us u32 @16, samples_per_tick u8 @20.
-    pub const BODY_LEN: usize = 21;
+    /// tick_us u32 @16, samples_per_tick u8 @20, motor_max_mnm u32 @21.
+    pub const BODY_LEN: usize = 25;
+
+    /// The board's motor limit in N.m, the host's unit.
+    pub fn motor_max_nm(&self) -> f64 {
+        f64::from(self.motor_max_mnm) / 1000.0
+    }
 
     pub(crate) fn write_body(&self, body: &mut [u8]) {
         Writer::new(body)
@@ -71,6 +82,7 @@ impl BoardInfo {
             .u16(self.link_watchdog_ms)
             .u32(self.tick_us)
             .u8(self.samples_per_tick)
+            .u32(self.motor_max_mnm)
             .finish();
     }
 
@@ -93,6 +105,7 @@ impl BoardInfo {
             link_watchdog_ms: r.u16(),
             tick_us: r.u32(),
             samples_per_tick: r.u8(),
+            motor_max_mnm: r.u32(),
         };
         r.finish();
         Ok(info)
@@ -192,7 +205,7 @@ pub struct ReadingCounters {
     pub framing_errors: u16,
     /// Drives accepted (applied within the limits).
     pub drives_accepted: u32,
-    /// Intact Drives rejected (stale or duplicate seq, no session).
+    /// Intact Drives rejected (stale or duplicate seq, no session, beyond a limit).
     pub drives_rejected: u16,
 }
 

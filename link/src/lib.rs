@@ -36,11 +36,13 @@ pub use host_to_board::{Drive, DriveFlags, Hello};
 /// The protocol version both ends announce in the handshake ([`Hello`], [`BoardInfo`]).
 ///
 /// Bump it whenever any byte layout, kind number or rule in `docs/protocol.md` changes. The
-/// layouts of `Hello` and `BoardInfo` (kinds 1 and 2) are frozen across versions so that a host
-/// can always read a board's version and name both when they differ.
+/// layout of `Hello` (kind 1) is frozen across versions, and `BoardInfo` (kind 2) only grows at
+/// its end with its version-1 fields in place, so that a host can always read a board's version
+/// and name both, or at least tell from a BoardInfo of another length that the board's differs.
 ///
-/// History: 1 = first version (Hello, BoardInfo, Drive, Reading, Nack).
-pub const PROTOCOL_VERSION: u16 = 1;
+/// History: 1 = first version (Hello, BoardInfo, Drive, Reading, Nack); 2 = BoardInfo announces
+/// the board's motor limit (`motor_max_mnm`, appended: body 21 -> 25 bytes).
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// The board's tick in microseconds: one Reading per tick.
 pub const TICK_US: u32 = 10_000;

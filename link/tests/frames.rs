@@ -5,8 +5,8 @@ mod common;
 
 use common::*;
 use fes_link::{
-    DecodeError, Decoder, Drive, DriveFlags, EncodeError, Frame, Kind, MAX_FRAME_LEN, decode,
-    encode,
+    BoardInfo, DecodeError, Decoder, Drive, DriveFlags, EncodeError, Frame, Kind, MAX_FRAME_LEN,
+    decode, encode,
 };
 
 #[test]
@@ -31,7 +31,7 @@ fn raw_lengths_are_the_fixed_sizes() {
         assert_eq!(raw(&frame).len(), 1 + frame.kind().body_len() + 4);
     }
     assert_eq!(Kind::Hello.body_len(), 9);
-    assert_eq!(Kind::BoardInfo.body_len(), 21);
+    assert_eq!(Kind::BoardInfo.body_len(), 25);
     assert_eq!(Kind::Drive.body_len(), 11);
     assert_eq!(Kind::Reading.body_len(), 48);
     assert_eq!(Kind::Nack.body_len(), 10);
@@ -46,13 +46,13 @@ fn field(raw: &[u8], offset: usize, len: usize) -> &[u8] {
 fn hello_and_board_info_layouts() {
     let r = raw(&Frame::Hello(hello()));
     assert_eq!(r[0], 0x01);
-    assert_eq!(field(&r, 0, 2), &1u16.to_le_bytes());
+    assert_eq!(field(&r, 0, 2), &2u16.to_le_bytes());
     assert_eq!(field(&r, 2, 3), &[0, 1, 0]);
     assert_eq!(field(&r, 5, 4), &0x1234_5678u32.to_le_bytes());
 
     let r = raw(&Frame::BoardInfo(board_info()));
     assert_eq!(r[0], 0x02);
-    assert_eq!(field(&r, 0, 2), &1u16.to_le_bytes());
+    assert_eq!(field(&r, 0, 2), &2u16.to_le_bytes());
     assert_eq!(field(&r, 2, 3), &[1, 2, 3]);
     assert_eq!(field(&r, 5, 1), &[2]);
     assert_eq!(field(&r, 6, 4), &0x1234_5678u32.to_le_bytes());
@@ -61,6 +61,40 @@ fn hello_and_board_info_layouts() {
     assert_eq!(field(&r, 14, 2), &30u16.to_le_bytes());
     assert_eq!(field(&r, 16, 4), &10_000u32.to_le_bytes());
     assert_eq!(field(&r, 20, 1), &[10]);
+    assert_eq!(field(&r, 21, 4), &7_500u32.to_le_bytes());
+}
+
+/// Protocol 2 appended the board's motor limit: every value of it comes back, and the fields
+/// of version 1 stay where a version-1 BoardInfo had them (the layout test above).
+#[test]
+fn board_info_carries_the_motor_limit() {
+    for motor_max_mnm in [0, 1, 10_000, 50_000, u32::MAX] {
+        let frame = Frame::BoardInfo(BoardInfo {
+            motor_max_mnm,
+            ..board_info()
+        });
+        let w = wire(&frame);
+        assert_eq!(decode(&w[..w.len() - 1]), Ok(frame));
+        assert_eq!(field(&raw(&frame), 21, 4), &motor_max_mnm.to_le_bytes());
+    }
+    assert_eq!(board_info().motor_max_nm(), 7.5);
+}
+
+/// A version-1 board's BoardInfo (21 bytes, no motor limit) is intact but of the wrong length:
+/// what the host's handshake names as a board of another version.
+#[test]
+fn a_version_1_board_info_is_refused_for_its_length() {
+    let mut covered = raw(&Frame::BoardInfo(board_info()));
+    covered.truncate(covered.len() - 4 - 4);
+    covered[1..3].copy_from_slice(&1u16.to_le_bytes());
+    assert_eq!(
+        decode_raw(&with_crc(&covered)),
+        Err(DecodeError::WrongLength {
+            kind: BoardInfo::KIND,
+            expected: 25,
+            got: 21
+        })
+    );
 }
 
 #[test]

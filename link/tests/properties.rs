@@ -50,21 +50,25 @@ fn any_frame() -> impl Strategy<Value = Frame> {
             any::<u16>(),
             any::<u32>(),
             any::<u8>(),
+            any::<u32>(),
         ),
     )
-        .prop_map(|((v, fw, kind, nonce), (ceil, slew, wd, tick, spt))| {
-            Frame::BoardInfo(BoardInfo {
-                protocol_version: v,
-                firmware_version: fw,
-                board_kind: kind,
-                nonce,
-                pw_ceiling_us: ceil,
-                slew_up_us_per_10ms: slew,
-                link_watchdog_ms: wd,
-                tick_us: tick,
-                samples_per_tick: spt,
-            })
-        });
+        .prop_map(
+            |((v, fw, kind, nonce), (ceil, slew, wd, tick, spt, motor))| {
+                Frame::BoardInfo(BoardInfo {
+                    protocol_version: v,
+                    firmware_version: fw,
+                    board_kind: kind,
+                    nonce,
+                    pw_ceiling_us: ceil,
+                    slew_up_us_per_10ms: slew,
+                    link_watchdog_ms: wd,
+                    tick_us: tick,
+                    samples_per_tick: spt,
+                    motor_max_mnm: motor,
+                })
+            },
+        );
     let drive = (any::<u32>(), any::<u16>(), any::<i32>(), 0u8..8).prop_map(|(s, pw, m, f)| {
         Frame::Drive(Drive {
             seq: s,

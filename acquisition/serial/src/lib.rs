@@ -9,8 +9,9 @@
 //! [`SerialDevice::apply`] answers that Reading with one Drive. The board keeps its own
 //! watchdog; this side only reports silence ([`SerialError::Silent`]) so the session stops.
 //!
-//! The pure parts (Reading conversion, the Drive for a drive, the link statistics) are free
-//! functions and a struct, unit-tested below.
+//! The pure parts (Reading conversion, the Drive for a drive within the board's announced
+//! limits, the motor-limit warning, the link statistics) are free functions and a struct,
+//! unit-tested below.
 
 use std::fs::File;
 use std::io::{ErrorKind, Read, Write};
@@ -18,8 +19,8 @@ use std::os::unix::fs::OpenOptionsExt;
 use std::time::{Duration, Instant};
 
 use fes_link::{
-    BoardInfo, BoardKind, BoardState, Decoder, DriveFlags, Frame, Hello, MAX_FRAME_LEN,
-    PROTOCOL_VERSION, encode,
+    BoardInfo, BoardKind, BoardState, DecodeError, Decoder, DriveFlags, Frame, Hello,
+    MAX_FRAME_LEN, PROTOCOL_VERSION, encode,
 };
 use rustix::event::{PollFd, PollFlags, poll};
 use rustix::termios::{OptionalActions, QueueSelector, tcflush, tcgetattr, tcsetattr};
@@ -47,6 +48,17 @@ pub enum SerialError {
         "the board at {path} speaks protocol version {board}, this acquisition version {host}: update one of them"
     )]
     Version { path: String, board: u16, host: u16 },
+    /// BoardInfo's version-1 fields never move and later versions only append, so a BoardInfo
+    /// of another length is a board of another version, even though it cannot be decoded here.
+    #[error(
+        "the board at {path} answered with a {got}-byte BoardInfo, where this acquisition version's protocol {host} has {expected} bytes: the board speaks another protocol version; update one of them"
+    )]
+    BoardInfoLength {
+        path: String,
+        got: usize,
+        expected: usize,
+        host: u16,
+    },
     #[error("the board went silent (no Reading for {0} ms)")]
     Silent(u64),
     #[error("serial port {path}: {source}")]
@@ -71,18 +83,29 @@ pub fn to_reading(r: &fes_link::Reading) -> Reading {
     }
 }
 
-/// The Drive answering Reading `seq` with `drive`.
+/// The Drive answering Reading `seq` with `drive`, within the limits `limits` announced.
 ///
 /// ARM is set when the drive stimulates or drives torque while the board is not armed (after the
 /// handshake, or latched by one of its trips): the host's interlock has already decided the
-/// drive is allowed. The pulse width is capped at the board's announced ceiling, which the board
-/// would otherwise reject as a whole Drive (and a rejected Drive does not feed its watchdog).
+/// drive is allowed. The pulse width is capped at the board's announced ceiling and the torque
+/// at its announced motor limit (either sign): the board would otherwise reject the whole Drive,
+/// and a rejected Drive does not feed its watchdog. NaN and infinities are not capped, so that
+/// they are still refused here rather than clamped into a valid command.
 pub fn drive_frame(
     seq: u32,
     drive: Drive,
     board: BoardState,
-    pw_ceiling_us: u16,
+    limits: &BoardInfo,
 ) -> Result<fes_link::Drive, DeviceError> {
+    let pw = cap(drive.pw_us, 0.0, f64::from(limits.pw_ceiling_us));
+    let max_nm = limits.motor_max_nm();
+    let torque = cap(drive.motor.torque_nm(), -max_nm, max_nm);
+    fes_link::Drive::from_units(seq, pw, torque, drive_flags(drive, board))
+        .map_err(|e| DeviceError::Write(format!("drive for seq {seq}: {e}")))
+}
+
+/// MOTOR_TORQUE for a torque drive; ARM when the drive is active and the board is not armed.
+fn drive_flags(drive: Drive, board: BoardState) -> DriveFlags {
     let mut flags = DriveFlags::NONE;
     let active = match drive.motor {
         Motor::Hold => drive.pw_us > 0.0,
@@ -94,13 +117,24 @@ pub fn drive_frame(
     if active && board != BoardState::Armed {
         flags = flags | DriveFlags::ARM;
     }
-    let pw = if drive.pw_us.is_finite() {
-        drive.pw_us.clamp(0.0, f64::from(pw_ceiling_us))
-    } else {
-        drive.pw_us
-    };
-    fes_link::Drive::from_units(seq, pw, drive.motor.torque_nm(), flags)
-        .map_err(|e| DeviceError::Write(format!("drive for seq {seq}: {e}")))
+    flags
+}
+
+/// `v` clamped to `lo..=hi` when finite; NaN and infinities unchanged, for the wire's
+/// conversion to refuse (a clamp would turn an infinity into the limit).
+fn cap(v: f64, lo: f64, hi: f64) -> f64 {
+    if v.is_finite() { v.clamp(lo, hi) } else { v }
+}
+
+/// The warning for a session whose `safety.motor_max_nm` is above the board's motor limit: its
+/// larger torques are sent capped at the board's, so the session gets less than it asks.
+pub fn motor_limit_warning(host_max_nm: f64, board: &BoardInfo) -> Option<String> {
+    let board_nm = board.motor_max_nm();
+    (host_max_nm > board_nm).then(|| {
+        format!(
+            "safety.motor_max_nm is {host_max_nm} N.m but the board accepts at most {board_nm} N.m: larger torques are sent as {board_nm} N.m"
+        )
+    })
 }
 
 /// What the link has seen, for the end-of-session line.
@@ -163,8 +197,12 @@ pub struct SerialDevice {
 }
 
 impl SerialDevice {
-    /// Opens `path`, performs the handshake and logs who the board is.
-    pub fn open(cfg: &fes_shared::config::Serial) -> Result<Self, SerialError> {
+    /// Opens `path`, performs the handshake and logs who the board is; warns when `safety`
+    /// allows more motor torque than the board does.
+    pub fn open(
+        cfg: &fes_shared::config::Serial,
+        safety: &fes_shared::config::Safety,
+    ) -> Result<Self, SerialError> {
         let path = cfg.path.clone();
         let port = std::fs::OpenOptions::new()
             .read(true)
@@ -199,19 +237,28 @@ impl SerialDevice {
                 .expect("valid histogram bounds"),
         };
         dev.info = dev.handshake()?;
-        let i = &dev.info;
+        dev.log_board(safety.motor_max_nm);
+        Ok(dev)
+    }
+
+    /// Who the board is and its limits, and a warning if the session's motor limit is above it.
+    fn log_board(&self, host_motor_max_nm: f64) {
+        let i = &self.info;
         let [a, b, c] = i.firmware_version;
         info!(
-            "board at {}: {:?}, firmware {a}.{b}.{c}, protocol {}; its limits: pw ceiling {} us, slew {} us per 10 ms, link watchdog {} ms, tick {} us",
-            dev.path,
+            "board at {}: {:?}, firmware {a}.{b}.{c}, protocol {}; its limits: pw ceiling {} us, slew {} us per 10 ms, link watchdog {} ms, motor {} N.m, tick {} us",
+            self.path,
             i.board_kind,
             i.protocol_version,
             i.pw_ceiling_us,
             i.slew_up_us_per_10ms,
             i.link_watchdog_ms,
+            i.motor_max_nm(),
             i.tick_us
         );
-        Ok(dev)
+        if let Some(w) = motor_limit_warning(host_motor_max_nm, i) {
+            warn!("board at {}: {w}", self.path);
+        }
     }
 
     /// The board's BoardInfo from the handshake.
@@ -311,19 +358,7 @@ impl SerialDevice {
                 host_version: host_version(),
                 nonce: base | (attempt & 0xFF),
             }))?;
-            let until = Instant::now() + HELLO_EVERY;
-            let mut found = None;
-            while found.is_none() && Instant::now() < until {
-                self.wait_readable(until)?;
-                self.drain(|f| {
-                    if let Frame::BoardInfo(i) = f {
-                        if i.nonce & 0xFFFF_FF00 == base && (i.nonce & 0xFF) <= attempt {
-                            found = Some(i);
-                        }
-                    }
-                })?;
-            }
-            if let Some(i) = found {
+            if let Some(i) = self.board_info_until(Instant::now() + HELLO_EVERY, base, attempt)? {
                 if i.protocol_version != PROTOCOL_VERSION {
                     return Err(SerialError::Version {
                         path: self.path.clone(),
@@ -338,6 +373,40 @@ impl SerialDevice {
         Err(SerialError::NoAnswer {
             path: self.path.clone(),
         })
+    }
+
+    /// The BoardInfo answering one of this handshake's Hellos (nonce `base | 0..=attempt`), if
+    /// it comes before `until`. An intact BoardInfo of another length is a board of another
+    /// protocol version (its nonce cannot be read, and it needs none: any such answer says so).
+    fn board_info_until(
+        &mut self,
+        until: Instant,
+        base: u32,
+        attempt: u32,
+    ) -> Result<Option<BoardInfo>, SerialError> {
+        let ours = |nonce: u32| nonce & 0xFFFF_FF00 == base && (nonce & 0xFF) <= attempt;
+        let (mut found, mut other_len) = (None, None);
+        while found.is_none() && Instant::now() < until {
+            self.wait_readable(until)?;
+            self.drain_results(|r| match r {
+                Ok(Frame::BoardInfo(i)) if ours(i.nonce) => found = Some(i),
+                Err(DecodeError::WrongLength {
+                    kind: BoardInfo::KIND,
+                    got,
+                    ..
+                }) => other_len = Some(got),
+                _ => {}
+            })?;
+            if let Some(got) = other_len {
+                return Err(SerialError::BoardInfoLength {
+                    path: self.path.clone(),
+                    got,
+                    expected: BoardInfo::BODY_LEN,
+                    host: PROTOCOL_VERSION,
+                });
+            }
+        }
+        Ok(found)
     }
 
     fn io(&self, source: std::io::Error) -> SerialError {
@@ -386,15 +455,24 @@ impl SerialDevice {
 
     /// Reads every byte available now, handing each decoded frame to `on_frame`.
     fn drain(&mut self, mut on_frame: impl FnMut(Frame)) -> Result<(), SerialError> {
+        self.drain_results(|r| {
+            if let Ok(f) = r {
+                on_frame(f);
+            }
+        })
+    }
+
+    /// Reads every byte available now, handing each of the decoder's results, rejections
+    /// included, to `on_result`.
+    fn drain_results(
+        &mut self,
+        mut on_result: impl FnMut(Result<Frame, DecodeError>),
+    ) -> Result<(), SerialError> {
         let mut buf = [0u8; 512];
         loop {
             match self.port.read(&mut buf) {
                 Ok(0) => return Ok(()),
-                Ok(n) => self.decoder.feed(&buf[..n], |r| {
-                    if let Ok(f) = r {
-                        on_frame(f);
-                    }
-                }),
+                Ok(n) => self.decoder.feed(&buf[..n], &mut on_result),
                 Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(()),
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
                 Err(e) => return Err(self.io(e)),
@@ -467,6 +545,7 @@ fn handshake_placeholder() -> BoardInfo {
         link_watchdog_ms: 0,
         tick_us: 0,
         samples_per_tick: 0,
+        motor_max_mnm: 0,
     }
 }
 
@@ -507,7 +586,7 @@ impl Device for SerialDevice {
         if self.answered {
             return Ok(());
         }
-        let d = drive_frame(r.seq, drive, r.state, self.info.pw_ceiling_us)?;
+        let d = drive_frame(r.seq, drive, r.state, &self.info)?;
         self.answered = true;
         self.send(&Frame::Drive(d))
             .map_err(|e| DeviceError::Write(e.to_string()))?;
@@ -554,6 +633,15 @@ impl Drop for SerialDevice {
 mod tests {
     use super::*;
 
+    /// A board announcing these two limits (the rest as before any handshake).
+    fn board(pw_ceiling_us: u16, motor_max_mnm: u32) -> BoardInfo {
+        BoardInfo {
+            pw_ceiling_us,
+            motor_max_mnm,
+            ..handshake_placeholder()
+        }
+    }
+
     #[test]
     fn a_reading_keeps_its_values_and_a_nan_truth() {
         let mut r = fes_link::Reading {
@@ -586,13 +674,19 @@ mod tests {
             (BoardState::Tripped, true),
             (BoardState::Armed, false),
         ] {
-            let d = drive_frame(3, stim, state, 500).unwrap();
+            let d = drive_frame(3, stim, state, &board(500, 10_000)).unwrap();
             assert_eq!(d.seq, 3);
             assert_eq!(d.pw_x10us, 2000);
             assert_eq!(d.flags.contains(DriveFlags::ARM), arm, "{state:?}");
             assert!(!d.flags.contains(DriveFlags::MOTOR_TORQUE));
         }
-        let off = drive_frame(3, Drive::default(), BoardState::Tripped, 500).unwrap();
+        let off = drive_frame(
+            3,
+            Drive::default(),
+            BoardState::Tripped,
+            &board(500, 10_000),
+        )
+        .unwrap();
         assert_eq!(off.flags, DriveFlags::NONE);
         assert_eq!(off.pw_x10us, 0);
     }
@@ -603,17 +697,49 @@ mod tests {
             pw_us: 0.0,
             motor: Motor::Torque(-1.25),
         };
-        let f = drive_frame(1, d, BoardState::Unarmed, 500).unwrap();
+        let f = drive_frame(1, d, BoardState::Unarmed, &board(500, 10_000)).unwrap();
         assert!(f.flags.contains(DriveFlags::MOTOR_TORQUE));
         assert!(f.flags.contains(DriveFlags::ARM));
         assert_eq!(f.motor_mnm, -1250);
     }
 
     #[test]
-    fn pulse_width_is_capped_at_the_board_ceiling_and_nan_refused() {
-        let d = drive_frame(1, Drive::stimulation(900.0), BoardState::Armed, 400).unwrap();
+    fn pulse_width_is_capped_at_the_board_ceiling_and_non_finite_refused() {
+        let limits = board(400, 10_000);
+        let d = drive_frame(1, Drive::stimulation(900.0), BoardState::Armed, &limits).unwrap();
         assert_eq!(d.pw_x10us, 4000);
-        assert!(drive_frame(1, Drive::stimulation(f64::NAN), BoardState::Armed, 400).is_err());
+        for pw in [f64::NAN, f64::INFINITY] {
+            assert!(drive_frame(1, Drive::stimulation(pw), BoardState::Armed, &limits).is_err());
+        }
+    }
+
+    #[test]
+    fn torque_is_capped_at_the_boards_motor_limit_either_way_and_non_finite_refused() {
+        let limits = board(500, 4_000);
+        let torque = |nm| Drive {
+            pw_us: 0.0,
+            motor: Motor::Torque(nm),
+        };
+        for (nm, sent_mnm) in [(6.5, 4_000), (-6.5, -4_000), (4.0, 4_000), (-3.25, -3_250)] {
+            let d = drive_frame(1, torque(nm), BoardState::Armed, &limits).unwrap();
+            assert_eq!(d.motor_mnm, sent_mnm, "{nm} N.m");
+            assert!(d.flags.contains(DriveFlags::MOTOR_TORQUE));
+        }
+        for nm in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert!(
+                drive_frame(1, torque(nm), BoardState::Armed, &limits).is_err(),
+                "{nm} N.m"
+            );
+        }
+    }
+
+    #[test]
+    fn a_session_motor_limit_above_the_boards_is_warned_with_both_numbers() {
+        let limits = board(500, 7_500);
+        let w = motor_limit_warning(10.0, &limits).expect("10 N.m is above the board's 7.5");
+        assert!(w.contains("10 N.m") && w.contains("7.5 N.m"), "{w}");
+        assert_eq!(motor_limit_warning(7.5, &limits), None);
+        assert_eq!(motor_limit_warning(2.0, &limits), None);
     }
 
     #[test]

@@ -25,6 +25,7 @@ pub fn board_info() -> BoardInfo {
         link_watchdog_ms: 30,
         tick_us: fes_link::TICK_US,
         samples_per_tick: fes_link::SAMPLES_PER_TICK,
+        motor_max_mnm: 7_500,
     }
 }
 
