@@ -59,6 +59,10 @@ pub enum SerialError {
         expected: usize,
         host: u16,
     },
+    #[error(
+        "the board at {path} ticks every {board} us, this acquisition version every {host} us: the session's rates would be wrong; update one of them"
+    )]
+    Tick { path: String, board: u32, host: u32 },
     #[error("the board went silent (no Reading for {0} ms)")]
     Silent(u64),
     #[error("serial port {path}: {source}")]
@@ -135,6 +139,26 @@ pub fn motor_limit_warning(host_max_nm: f64, board: &BoardInfo) -> Option<String
             "safety.motor_max_nm is {host_max_nm} N.m but the board accepts at most {board_nm} N.m: larger torques are sent as {board_nm} N.m"
         )
     })
+}
+
+/// The board `info` describes, if this host can run a session with it: the same protocol
+/// version, and the tick this host's 100 Hz loop and every rate in the config assume.
+pub fn check_board_info(path: &str, info: BoardInfo) -> Result<BoardInfo, SerialError> {
+    if info.protocol_version != PROTOCOL_VERSION {
+        return Err(SerialError::Version {
+            path: path.into(),
+            board: info.protocol_version,
+            host: PROTOCOL_VERSION,
+        });
+    }
+    if info.tick_us != fes_link::TICK_US {
+        return Err(SerialError::Tick {
+            path: path.into(),
+            board: info.tick_us,
+            host: fes_link::TICK_US,
+        });
+    }
+    Ok(info)
 }
 
 /// What the link has seen, for the end-of-session line.
@@ -359,14 +383,7 @@ impl SerialDevice {
                 nonce: base | (attempt & 0xFF),
             }))?;
             if let Some(i) = self.board_info_until(Instant::now() + HELLO_EVERY, base, attempt)? {
-                if i.protocol_version != PROTOCOL_VERSION {
-                    return Err(SerialError::Version {
-                        path: self.path.clone(),
-                        board: i.protocol_version,
-                        host: PROTOCOL_VERSION,
-                    });
-                }
-                return Ok(i);
+                return check_board_info(&self.path, i);
             }
             attempt += 1;
         }
@@ -640,6 +657,38 @@ mod tests {
             motor_max_mnm,
             ..handshake_placeholder()
         }
+    }
+
+    #[test]
+    fn a_board_of_another_version_or_tick_is_refused_naming_both() {
+        let ours = BoardInfo {
+            protocol_version: PROTOCOL_VERSION,
+            tick_us: fes_link::TICK_US,
+            ..handshake_placeholder()
+        };
+        assert!(check_board_info("/dev/ttyUSB0", ours).is_ok());
+        let old = BoardInfo {
+            protocol_version: 1,
+            ..ours
+        };
+        let e = check_board_info("/dev/ttyUSB0", old)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("protocol version 1") && e.contains(&format!("version {PROTOCOL_VERSION}")),
+            "{e}"
+        );
+        let slow = BoardInfo {
+            tick_us: 20_000,
+            ..ours
+        };
+        let e = check_board_info("/dev/ttyUSB0", slow)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("every 20000 us") && e.contains("every 10000 us"),
+            "{e}"
+        );
     }
 
     #[test]
