@@ -112,14 +112,20 @@ pub(crate) fn advance(s: &PfSettings, log_norm: f64, p: &mut Particles<'_>, samp
     let [a, b, c, d] = &*p.x;
     let (a, b, c, d) = (&a[..n], &b[..n], &c[..n], &d[..n]);
     let (h, log_w, jitter) = (&mut p.h[..n], &mut p.log_w[..n], &jitter[..n]);
+    // Eq. 1 at each particle's parameters first, into `w` (free until the weights), then eq. 5
+    // and the weights from it: two loops with fewer constants each, so that the AVX2 build keeps
+    // them all in registers instead of loading them again for every four particles.
+    let tau = &mut p.w[..n];
+    for i in 0..n {
+        tau[i] = a[i] / (1.0 + fast_exp::exp(-b[i] * (pw_us - d[i]))) + c[i];
+    }
     match s.pdf {
         SensorPdf::Product => {
             // log f_v(u) = log_norm - lambda |u| - u^2 / (2 sigma_v^2)
             let lambda = s.lambda;
             let inv_2var = 1.0 / (2.0 * s.sigma_v * s.sigma_v);
             for i in 0..n {
-                let tau = a[i] / (1.0 + fast_exp::exp(-b[i] * (pw_us - d[i]))) + c[i];
-                let hi = alpha * (h[i] + sigma_h * jitter[i]) + blend * tau;
+                let hi = alpha * (h[i] + sigma_h * jitter[i]) + blend * tau[i];
                 h[i] = hi;
                 let u = z_nm - hi;
                 log_w[i] += log_norm - lambda * u.abs() - u * u * inv_2var;
@@ -127,8 +133,7 @@ pub(crate) fn advance(s: &PfSettings, log_norm: f64, p: &mut Particles<'_>, samp
         }
         SensorPdf::Mixture => {
             for i in 0..n {
-                let tau = a[i] / (1.0 + fast_exp::exp(-b[i] * (pw_us - d[i]))) + c[i];
-                let hi = alpha * (h[i] + sigma_h * jitter[i]) + blend * tau;
+                let hi = alpha * (h[i] + sigma_h * jitter[i]) + blend * tau[i];
                 h[i] = hi;
                 log_w[i] += log_pdf(s, log_norm, z_nm - hi);
             }
