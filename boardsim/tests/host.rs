@@ -12,6 +12,7 @@ use std::time::Duration;
 use fes_acquisition_core::device::Device;
 use fes_board_sim::pty::Pty;
 use fes_board_sim::spawn::wait_for_pty;
+use fes_link::PROTOCOL_VERSION;
 use fes_serial::{SerialDevice, SerialError};
 use fes_shared::config::{Safety, Serial};
 use fes_subject::{Drive, Motor};
@@ -35,13 +36,14 @@ fn serial(path: String) -> Serial {
 
 #[test]
 fn torque_above_the_boards_limit_is_sent_at_the_limit_and_accepted() {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fes-board-sim"))
+    let child = Command::new(env!("CARGO_BIN_EXE_fes-board-sim"))
         .args(["--seed", "5"])
         .stdout(Stdio::piped())
         .spawn()
         .expect("start fes-board-sim");
-    let pty = wait_for_pty(&mut child, Duration::from_secs(10), |_| {}).expect("its pty");
-    let _sim = Sim(child);
+    // Owned first, so that it is killed if its pty never shows.
+    let mut sim = Sim(child);
+    let pty = wait_for_pty(&mut sim.0, Duration::from_secs(10), |_| {}).expect("its pty");
     let safety = Safety {
         motor_max_nm: 20.0,
         ..Safety::default()
@@ -108,7 +110,7 @@ fn a_protocol_1_board_is_named_as_another_version() {
             SerialError::BoardInfoLength {
                 got: 21,
                 expected: 25,
-                host: 2,
+                host: PROTOCOL_VERSION,
                 ..
             }
         ),

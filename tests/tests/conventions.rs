@@ -130,7 +130,6 @@ fn completions_and_man_pages_come_from_each_programs_own_options() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// A recording of a calibration and three estimates, the last with `tau_pf_nm = last`.
 /// The values bash's completion offers after `option` (its `compgen -W "..."` line).
 fn completed_values(script: &str, option: &str) -> Vec<String> {
     let case = format!("{option})");
@@ -205,6 +204,7 @@ fn every_option_with_a_fixed_set_of_values_lists_them_in_help_and_completions() 
     assert!(out.status.success(), "{out:?}");
 }
 
+/// A recording of a calibration and three estimates, the last with `tau_pf_nm = last`.
 fn recording(path: &Path, last: f64) {
     let mut rec = Recording::create(path, "none".parse().unwrap(), 0).unwrap();
     let mut cal = rec.add_channel::<Calibration>().unwrap();

@@ -2,9 +2,10 @@
 //!
 //! Each function here computes exactly what its baseline twin computes, bit for bit (same IEEE
 //! operations per element, no FMA, the same order of random draws); it only issues fewer
-//! instructions: four particles or four normal candidates per instruction, and gathers for the
-//! ziggurat's table look-ups. They are reached only through [`Code::Avx2`], which
-//! [`Code::detect`] picks only on a processor that reports AVX2.
+//! instructions: four particles per instruction, a block of eight normal candidates in two sets
+//! of four-wide instructions (the ziggurat's table read with ordinary loads: gathers were slower,
+//! docs/estimation.md). They are reached only through [`Code::Avx2`], which [`Code::detect`]
+//! picks only on a processor that reports AVX2, and each entry checks that again.
 
 #![allow(unsafe_code)]
 
@@ -27,6 +28,17 @@ use crate::particle_filter::PfSettings;
 use crate::pf_kernel::Code;
 use crate::pf_kernel::{LANES, Particles, Sample, Sums, WeightSums, advance};
 
+/// Panics unless the processor has AVX2. `Code` is public, so `Code::Avx2` can be asked for on
+/// a processor without it (through `normals::fill`); running the AVX2 build there would be
+/// undefined behaviour, so each entry checks (std caches the answer: a load and a test per call,
+/// two calls per filter step).
+fn require_avx2() {
+    assert!(
+        std::is_x86_feature_detected!("avx2"),
+        "Code::Avx2 asked for on a processor without AVX2 (use Code::detect)"
+    );
+}
+
 /// [`crate::pf_kernel::step`] with AVX2.
 pub(crate) fn step(
     s: &PfSettings,
@@ -34,9 +46,9 @@ pub(crate) fn step(
     p: Particles<'_>,
     sample: Sample<'_>,
 ) -> WeightSums {
-    // SAFETY: only called for `Code::Avx2`, which exists only on a processor that reports AVX2
-    // (`Code::detect`, also checked by `ParticleFilter::with_code`), so every instruction of the
-    // AVX2 build exists here; the function has no other precondition.
+    require_avx2();
+    // SAFETY: the processor has AVX2 (just checked), so every instruction of the AVX2 build
+    // exists here; the function has no other precondition.
     unsafe { step_avx2(s, log_norm, p, sample) }
 }
 
@@ -115,7 +127,8 @@ fn store(v: __m256d) -> [f64; LANES] {
 /// [`crate::normals::fill`], with AVX2. The generator goes in and out by value so that its state
 /// stays in registers.
 pub(crate) fn normal_blocks(t: &Tables, g: Pcg64Mcg, out: &mut [f64]) -> Pcg64Mcg {
-    // SAFETY: as for `step`: reached only for `Code::Avx2`, on a processor with AVX2.
+    require_avx2();
+    // SAFETY: as for `step`: the processor has AVX2 (just checked).
     unsafe { normal_blocks_avx2(t, g, out) }
 }
 

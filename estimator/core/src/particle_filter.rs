@@ -369,8 +369,8 @@ mod tests {
 
     /// The baseline and the AVX2 builds give the same estimates bit for bit (on a processor
     /// without AVX2 only the baseline runs, and the test says so), for both sensor pdfs, with the
-    /// walk held at rest and not, through resamplings, at N = 50 and at an N that is not a
-    /// multiple of the lanes.
+    /// walk held at rest and not, through resamplings, at N = 50 and at Ns that leave one and three
+    /// particles beyond a multiple of the lanes.
     #[test]
     fn the_baseline_and_avx2_builds_give_the_same_bits() {
         if Code::detect() != Code::Avx2 {
@@ -385,6 +385,7 @@ mod tests {
             (SensorPdf::Product, false, 50),
             (SensorPdf::Mixture, true, 50),
             (SensorPdf::Product, true, 37),
+            (SensorPdf::Product, false, 39),
         ] {
             let mut s = settings();
             (s.pdf, s.walk_only_while_stimulating, s.particles) = (pdf, hold, n);

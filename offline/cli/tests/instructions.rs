@@ -150,7 +150,8 @@ fn the_paper_filter_takes_at_most_150_instructions_per_particle_step() {
             .expect("the JSON names its samples");
     }
     let [one, two] = outs.map(|o| instructions(&o));
-    let per = (two - one) as f64 / (samples * PARTICLES);
+    let filter = two.checked_sub(one).expect("two runs cost more than one");
+    let per = filter as f64 / (samples * PARTICLES);
     eprintln!(
         "particle filter: {per:.1} instructions per particle-step ({one} for one run, {two} for \
          two, {samples} steps, N = {PARTICLES})"
@@ -159,4 +160,6 @@ fn the_paper_filter_takes_at_most_150_instructions_per_particle_step() {
         per <= GOAL,
         "{per:.1} instructions per particle-step, the goal is at most {GOAL}"
     );
+    // A second run that never stepped the filter would pass the bound trivially.
+    assert!(per > GOAL / 3.0, "{per:.1}: the second run did not run the filter");
 }
