@@ -161,5 +161,8 @@ fn the_paper_filter_takes_at_most_150_instructions_per_particle_step() {
         "{per:.1} instructions per particle-step, the goal is at most {GOAL}"
     );
     // A second run that never stepped the filter would pass the bound trivially.
-    assert!(per > GOAL / 3.0, "{per:.1}: the second run did not run the filter");
+    assert!(
+        per > GOAL / 3.0,
+        "{per:.1}: the second run did not run the filter"
+    );
 }
