@@ -2,43 +2,16 @@
 //! csv crate's reader on the simulator's writer), and with stderr not a terminal the progress
 //! bar draws nothing: stderr stays empty and stdout holds the one JSON object it always held.
 
-use std::path::PathBuf;
+mod common;
+
 use std::process::{Command, Stdio};
-
-/// A directory of this test's own, removed when the test ends.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("fes-offline-{name}-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 #[test]
 fn simulate_then_evaluate_prints_only_the_json_when_stderr_is_a_pipe() {
-    let dir = TempDir::new("cli");
-    let csv = dir.0.join("mild.csv");
-    let bin = env!("CARGO_BIN_EXE_fes-offline");
-    let sim = Command::new(bin)
-        .args(["simulate", "--preset", "mild", "--seed", "3", "--out"])
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        sim.status.success(),
-        "{}",
-        String::from_utf8_lossy(&sim.stderr)
-    );
+    let dir = common::TempDir::new("cli");
+    let csv = common::simulate(&dir.0, "mild", 3);
 
-    let eval = Command::new(bin)
+    let eval = Command::new(env!("CARGO_BIN_EXE_fes-offline"))
         .args([
             "evaluate",
             "--runs",

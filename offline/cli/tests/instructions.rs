@@ -11,30 +11,15 @@
 //! why; but with `FES_REQUIRE_VALGRIND` set (CI sets it where valgrind exists) a missing valgrind
 //! fails it.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 
 /// The goal, instructions per particle per step.
 const GOAL: f64 = 150.0;
 /// The filter's particles in the default config (what the goal is stated for).
 const PARTICLES: f64 = 50.0;
-
-/// A directory of this test's own, removed when the test ends.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> Self {
-        let dir = std::env::temp_dir().join(format!("fes-offline-{name}-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        Self(dir)
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// A child that is killed if the test fails before waiting for it.
 struct Running(Option<Child>);
@@ -119,18 +104,8 @@ fn the_paper_filter_takes_at_most_150_instructions_per_particle_step() {
         );
         return;
     }
-    let dir = TempDir::new("instructions");
-    let csv = dir.0.join("strong.csv");
-    let sim = Command::new(env!("CARGO_BIN_EXE_fes-offline"))
-        .args(["simulate", "--preset", "strong", "--seed", "1", "--out"])
-        .arg(&csv)
-        .output()
-        .unwrap();
-    assert!(
-        sim.status.success(),
-        "{}",
-        String::from_utf8_lossy(&sim.stderr)
-    );
+    let dir = common::TempDir::new("instructions");
+    let csv = common::simulate(&dir.0, "strong", 1);
 
     // Both at once: they share the machine's two cores, and counts do not depend on that.
     let outs = [1, 2].map(|runs| dir.0.join(format!("callgrind.{runs}")));
