@@ -146,8 +146,13 @@ pub fn run_node(
         _ => (Process::Controller, &rt_cfg.controller),
     };
     let report = fes_runtime::rt::setup(&rt_cfg, prt);
-    let ipc = Ipc::open(&format!("chain_{role}"), namespace)?
-        .with_wake(fes_runtime::ipc::Wake::from_config(&rt_cfg, wall_tick_ns));
+    // The three stand-ins are all fes-bench: trust the benchmark's children by PID, any binary.
+    let ipc = Ipc::open_trusting(
+        &format!("chain_{role}"),
+        namespace,
+        fes_runtime::trust::Trust::siblings().any_binary(),
+    )?
+    .with_wake(fes_runtime::ipc::Wake::from_config(&rt_cfg, wall_tick_ns));
     let start = monotonic_ns();
     let mut r = NodeResult {
         latencies_ns: Vec::with_capacity(ticks as usize + 16),

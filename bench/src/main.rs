@@ -276,7 +276,11 @@ fn run_baseline(
     wake: WakeMode,
 ) -> anyhow::Result<Baseline> {
     let me = std::env::current_exe()?;
-    let ipc = Ipc::open("bench", &ns.name)?;
+    let ipc = Ipc::open_trusting(
+        "bench",
+        &ns.name,
+        fes_runtime::trust::Trust::own_children().any_binary(),
+    )?;
     let statuses = ipc.polled_subscriber::<Status>()?;
     let mut nodes = Vec::new();
     for (role, process) in [

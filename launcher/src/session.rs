@@ -11,6 +11,7 @@ use tracing::{error, info, warn};
 use fes_runtime::ipc::{Ipc, Sub, iceoryx_config};
 use fes_runtime::latency::{Hop, Percentiles};
 use fes_runtime::shutdown::Shutdown;
+use fes_runtime::trust::Trust;
 use fes_shared::messages::{Calibration, Link, Process, Status, status_flags};
 
 use crate::Args;
@@ -49,8 +50,11 @@ pub struct Monitor {
 
 impl Monitor {
     fn drain(&mut self) {
-        while let Ok(Some(st)) = self.statuses.try_recv() {
-            if let Some(p) = Process::from_u32(st.process) {
+        while let Ok(Some((st, origin))) = self.statuses.try_recv_from() {
+            // Each process speaks for itself only.
+            if let Some(p) = Process::from_u32(st.process)
+                && origin.process == Some(p)
+            {
                 self.latest.insert(p, st);
             }
         }
@@ -367,7 +371,9 @@ impl<'a> Session<'a> {
         shutdown: Shutdown,
     ) -> anyhow::Result<Self> {
         let board = start_board(args, cfg, bins, session_id)?;
-        let ipc = Ipc::open("launcher", &cfg.session.namespace)?;
+        // The session is what this launcher starts: a status, calibration or link report from
+        // any other process is dropped and counted, never summarised.
+        let ipc = Ipc::open_trusting("launcher", &cfg.session.namespace, Trust::own_children())?;
         let monitor = Monitor {
             statuses: ipc.polled_subscriber::<Status>()?,
             calibrations: ipc.polled_subscriber::<Calibration>()?,

@@ -256,7 +256,8 @@ mod tests {
     fn a_live_view_that_never_drains_never_blocks_the_publisher() {
         let ns = format!("lv{}_block", std::process::id());
         let _cleanup = Cleanup(ns.clone());
-        let live_ipc = Ipc::open("liveview", &ns).unwrap();
+        let live_ipc =
+            Ipc::open_trusting("liveview", &ns, fes_runtime::trust::Trust::own_children()).unwrap();
         let ctx = Context::new();
         let mut relays = Relays::open(&live_ipc, &ctx).unwrap();
 

@@ -16,7 +16,13 @@ use fes_shared::messages::{Process, Sample};
 
 fn hot_path(c: &mut Criterion) {
     let ns = format!("hp{}", std::process::id());
-    let ipc = Ipc::open("hot_path_bench", &ns).unwrap();
+    // Publisher and subscriber in this one process.
+    let ipc = Ipc::open_trusting(
+        "hot_path_bench",
+        &ns,
+        fes_runtime::trust::Trust::own_children(),
+    )
+    .unwrap();
     let publisher = ipc.publisher::<Sample>().unwrap();
     let subscriber = ipc.subscriber::<Sample>().unwrap();
     let mut latency = Latency::new();

@@ -6,6 +6,9 @@
 //! prefix (`fes_<ns>_`), so sessions and tests never see each other's services or shared memory;
 //! every file iceoryx2 can put in a directory goes under the user's private root
 //! ([`crate::ipc_root`]), never the shared `/tmp/iceoryx2`.
+//!
+//! Every subscriber is pinned ([`crate::trust`]): it hands on only the messages of the
+//! session's process that owns the topic, and drops, counts and reports the others.
 
 use std::time::Duration;
 
@@ -18,6 +21,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::clock::monotonic_ns;
+use crate::trust::{Gate, SharedLedger, Trust, Verdict, proc_info};
 use fes_shared::config::WakeMode;
 use fes_shared::messages::Message;
 
@@ -92,6 +96,8 @@ pub struct Ipc {
     node: Node<ipc::Service>,
     namespace: String,
     wake: Wake,
+    trust: Trust,
+    ledger: SharedLedger,
 }
 
 /// How a process sleeps until its next message.
@@ -122,9 +128,15 @@ impl Wake {
 }
 
 impl Ipc {
-    /// Creates the node of `process` in `namespace`. iceoryx2's signal handling is off: the
-    /// process owns SIGINT/SIGTERM through [`crate::shutdown::Shutdown`].
+    /// Creates the node of `process` in `namespace`, trusting the processes started beside
+    /// it ([`Trust::siblings`]). iceoryx2's signal handling is off: the process owns
+    /// SIGINT/SIGTERM through [`crate::shutdown::Shutdown`].
     pub fn open(process: &str, namespace: &str) -> Result<Self, IpcError> {
+        Self::open_trusting(process, namespace, Trust::siblings())
+    }
+
+    /// Like [`Self::open`], trusting whom `trust` names (the launcher: its own children).
+    pub fn open_trusting(process: &str, namespace: &str, trust: Trust) -> Result<Self, IpcError> {
         let cfg = iceoryx_config(namespace)?;
         let name = NodeName::new(process).map_err(err("node name"))?;
         let node = NodeBuilder::new()
@@ -132,12 +144,27 @@ impl Ipc {
             .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
-            .map_err(err(format!("create node {process}")))?;
+            .map_err(|e| IpcError {
+                context: format!("create node {process}"),
+                source: node_failure(e, namespace).into(),
+            })?;
         Ok(Self {
             node,
             namespace: namespace.to_owned(),
             wake: Wake::Event,
+            trust,
+            ledger: SharedLedger::default(),
         })
+    }
+
+    /// Whom this process trusts.
+    pub fn trust(&self) -> Trust {
+        self.trust
+    }
+
+    /// The foreign messages this process's subscribers dropped.
+    pub fn ledger(&self) -> &SharedLedger {
+        &self.ledger
     }
 
     /// Sets how the subscribers created from now on wait.
@@ -193,12 +220,31 @@ impl Ipc {
         Ok(Pub { port, notifier })
     }
 
-    /// Like [`Self::publisher`], but refuses when the topic already has a publisher: the
-    /// process that owns a topic (acquisition its samples, the controller its commands) must be
-    /// the only one, or two sessions would be mixed into one. A crashed owner's publisher does
-    /// not count: opening the service cleans dead nodes up first.
+    /// Like [`Self::publisher`], but refuses when the session already has a publisher on the
+    /// topic: the process that owns a topic (acquisition its samples, the controller its
+    /// commands) must be the only one. A crashed owner's publisher does not count (opening the
+    /// service cleans dead nodes up first), nor does a foreign one: it is dropped by every
+    /// subscriber, and must not keep the session's own from starting.
     pub fn sole_publisher<M: Topic>(&self) -> Result<Pub<M>, IpcError> {
-        let others = self.publisher_ids::<M>()?;
+        let _ = self.node.try_cleanup_dead_nodes();
+        let mut others = Vec::new();
+        let mut gate = Gate::new(self.trust, M::TOPIC);
+        let me = rustix::process::getpid().as_raw_nonzero().get() as u32;
+        self.pubsub::<M>()?.dynamic_config().list_publishers(|p| {
+            let pid = p
+                .node_id
+                .pid::<ipc::Service>()
+                .map_or(0, |p| p.value() as u32);
+            if pid != me
+                && matches!(
+                    gate.classify(p.node_id.value(), pid, monotonic_ns(), &proc_info),
+                    Verdict::Session(_)
+                )
+            {
+                others.push(pid);
+            }
+            CallbackProgression::Continue
+        });
         if !others.is_empty() {
             return Err(IpcError {
                 context: format!("publish on topic {}", M::TOPIC),
@@ -257,6 +303,8 @@ impl Ipc {
             listener: Some(listener),
             wake: self.wake,
             last_publish_ns: Default::default(),
+            gate: std::cell::RefCell::new(Gate::new(self.trust, M::TOPIC)),
+            ledger: SharedLedger::clone(&self.ledger),
         })
     }
 
@@ -285,6 +333,8 @@ impl Ipc {
             listener: None,
             wake: self.wake,
             last_publish_ns: Default::default(),
+            gate: std::cell::RefCell::new(Gate::new(self.trust, M::TOPIC)),
+            ledger: SharedLedger::clone(&self.ledger),
         })
     }
 }
@@ -347,29 +397,64 @@ pub struct Sub<M: Topic> {
     wake: Wake,
     /// Publish stamp of the last message received, from which the next one is expected.
     last_publish_ns: std::cell::Cell<u64>,
+    /// Whose messages this subscription hands on.
+    gate: std::cell::RefCell<Gate>,
+    /// Where it counts the others.
+    ledger: SharedLedger,
+}
+
+/// Who sent a message the session trusts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Origin {
+    /// The publisher's unique id.
+    pub publisher: u128,
+    /// The session's process in that role (None only under the benchmark's any-binary trust).
+    pub process: Option<fes_shared::messages::Process>,
 }
 
 impl<M: Topic> Sub<M> {
-    /// The next queued message, copied out of shared memory.
+    /// The next queued message of the session's owner of the topic, copied out of shared
+    /// memory; foreign messages before it are dropped and counted.
     pub fn try_recv(&self) -> Result<Option<M>, IpcError> {
-        let msg = self.port.receive().map_err(err("receive"))?.map(|s| *s);
-        if let Some(m) = &msg {
-            self.last_publish_ns.set(m.t_publish_ns());
-        }
-        Ok(msg)
+        Ok(self.try_recv_from()?.map(|(m, _)| m))
     }
 
     /// Like [`Self::try_recv`], with the unique id of the publisher that sent the message.
     pub fn try_recv_with_origin(&self) -> Result<Option<(M, u128)>, IpcError> {
-        let msg = self
-            .port
-            .receive()
-            .map_err(err("receive"))?
-            .map(|s| (*s, s.header().publisher_id().value()));
-        if let Some((m, _)) = &msg {
-            self.last_publish_ns.set(m.t_publish_ns());
+        Ok(self.try_recv_from()?.map(|(m, o)| (m, o.publisher)))
+    }
+
+    /// Like [`Self::try_recv`], with who sent the message.
+    pub fn try_recv_from(&self) -> Result<Option<(M, Origin)>, IpcError> {
+        loop {
+            let Some(sample) = self.port.receive().map_err(err("receive"))? else {
+                return Ok(None);
+            };
+            let node = sample.header().node_id();
+            let pid = node.pid::<ipc::Service>().map_or(0, |p| p.value() as u32);
+            let now = monotonic_ns();
+            let verdict = self
+                .gate
+                .borrow_mut()
+                .classify(node.value(), pid, now, &proc_info);
+            match verdict {
+                Verdict::Session(process) => {
+                    let msg = *sample;
+                    self.last_publish_ns.set(msg.t_publish_ns());
+                    let origin = Origin {
+                        publisher: sample.header().publisher_id().value(),
+                        process,
+                    };
+                    return Ok(Some((msg, origin)));
+                }
+                Verdict::Foreign => {
+                    drop(sample);
+                    if let Ok(mut l) = self.ledger.lock() {
+                        l.record(M::TOPIC, pid, now);
+                    }
+                }
+            }
         }
-        Ok(msg)
     }
 
     /// When the next message of this periodic topic is due (monotonic ns), if known.
@@ -447,6 +532,32 @@ pub fn wait_any(
     }
     poll(Duration::from_nanos(end.saturating_sub(monotonic_ns())))?;
     Ok(())
+}
+
+/// Why a node could not be created, naming what a user can act on: iceoryx2 reports a
+/// management segment it cannot use (left by another user, or written over) only as
+/// "UnableToGenerateUniqueNodeId".
+fn node_failure(e: impl std::fmt::Debug, namespace: &str) -> String {
+    let prefix = file_prefix(namespace);
+    let mgmt: Vec<String> = std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(&prefix) && n.ends_with("global_mgmt"))
+        })
+        .map(|p| p.display().to_string())
+        .collect();
+    match mgmt.as_slice() {
+        [] => format!("{e:?}"),
+        files => format!(
+            "{e:?}: iceoryx2 could not use the namespace's management segment {}; if no session runs in namespace '{namespace}', remove it and start again",
+            files.join(", ")
+        ),
+    }
 }
 
 #[allow(unsafe_code)]

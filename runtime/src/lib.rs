@@ -18,3 +18,4 @@ pub mod scratch;
 pub mod shutdown;
 pub mod startup;
 pub mod status;
+pub mod trust;

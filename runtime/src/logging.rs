@@ -3,11 +3,38 @@
 //!
 //! Nothing on the 100 Hz path logs at info level; per-tick events are counted and reported in
 //! `Status` instead.
+//!
+//! No thread ever waits for stderr: lines go through a bounded queue to a writer thread
+//! (tracing-appender's non-blocking writer), and when the reader of stderr does not keep up
+//! (a pipe that nobody reads fills at 64 KiB) the lines that do not fit are dropped and
+//! counted ([`dropped_lines`], reported in every `Status`). A real-time loop that logs a
+//! warning therefore costs a queue push, never a blocked write.
 
 use std::io::IsTerminal;
+use std::sync::OnceLock;
 
 use tracing::span::EnteredSpan;
+use tracing_appender::non_blocking::{ErrorCounter, NonBlockingBuilder, WorkerGuard};
 use tracing_subscriber::EnvFilter;
+
+/// Lines the queue holds before it drops: a few seconds of the busiest warnings, a bounded
+/// amount of memory (the processes lock theirs).
+pub const LOG_QUEUE_LINES: usize = 1024;
+
+static DROPPED: OnceLock<ErrorCounter> = OnceLock::new();
+
+/// Log lines dropped so far because the queue to stderr was full (0 before [`init`]).
+pub fn dropped_lines() -> u64 {
+    DROPPED.get().map_or(0, |c| c.dropped_lines() as u64)
+}
+
+/// Keeps logging alive: the process's span and the writer thread, which gets up to a second
+/// at drop to write what is queued (and gives up on a stderr that never drains).
+#[derive(Debug)]
+pub struct LogGuard {
+    _span: EnteredSpan,
+    _writer: WorkerGuard,
+}
 
 /// The filter when neither `--log-level` nor `RUST_LOG` says otherwise.
 pub const DEFAULT_FILTER: &str = "info";
@@ -32,10 +59,17 @@ fn choose<'a>(level: Option<&'a str>, env: Option<&'a str>) -> (&'a str, &'stati
 /// Initialises logging with [`filter`]. Keep the returned guard alive for the whole process:
 /// every line is tagged with `process` (acquisition, estimator, controller, recorder, liveview
 /// or launcher) through it.
-pub fn init(level: Option<&str>, process: &'static str) -> Result<EnteredSpan, String> {
+pub fn init(level: Option<&str>, process: &'static str) -> Result<LogGuard, String> {
+    let filter = filter(level)?;
+    let (writer, worker) = NonBlockingBuilder::default()
+        .lossy(true)
+        .buffered_lines_limit(LOG_QUEUE_LINES)
+        .thread_name("log-writer")
+        .finish(std::io::stderr());
+    let _ = DROPPED.set(writer.error_counter());
     tracing_subscriber::fmt()
-        .with_env_filter(filter(level)?)
-        .with_writer(std::io::stderr)
+        .with_env_filter(filter)
+        .with_writer(writer)
         .with_ansi(std::io::stderr().is_terminal())
         .with_target(false)
         .try_init()
@@ -48,7 +82,10 @@ pub fn init(level: Option<&str>, process: &'static str) -> Result<EnteredSpan, S
         "liveview" => tracing::info_span!("liveview"),
         _ => tracing::info_span!("launcher"),
     };
-    Ok(span.entered())
+    Ok(LogGuard {
+        _span: span.entered(),
+        _writer: worker,
+    })
 }
 
 #[cfg(test)]

@@ -2,8 +2,6 @@
 //! start logging, take over SIGINT/SIGTERM; then, when the process is ready for it, real-time
 //! setup.
 
-use tracing::span::EnteredSpan;
-
 use crate::cli::CommonArgs;
 use crate::rt::{self, RtReport};
 use crate::shutdown::Shutdown;
@@ -26,7 +24,7 @@ pub struct Started {
     pub process: Process,
     pub cfg: Config,
     pub shutdown: Shutdown,
-    _log: EnteredSpan,
+    _log: crate::logging::LogGuard,
 }
 
 pub fn start(common: &CommonArgs, process: Process) -> Result<Started, StartError> {

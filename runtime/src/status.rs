@@ -4,6 +4,7 @@ use crate::clock::monotonic_ns;
 use crate::ipc::{Ipc, IpcError, Pub};
 use crate::latency::Latency;
 use crate::rt::RtReport;
+use crate::trust::SharedLedger;
 use fes_shared::messages::{Process, Status, status_flags};
 
 /// Status publishing period (ns of wall time).
@@ -33,6 +34,8 @@ pub struct StatusReporter {
     next_ns: u64,
     period_ns: u64,
     rt_flags: u32,
+    /// The foreign messages the process's subscribers dropped (every status carries them).
+    ledger: SharedLedger,
 }
 
 impl StatusReporter {
@@ -52,6 +55,7 @@ impl StatusReporter {
             next_ns: now,
             period_ns: STATUS_PERIOD_NS,
             rt_flags,
+            ledger: SharedLedger::clone(ipc.ledger()),
         })
     }
 
@@ -84,8 +88,15 @@ impl StatusReporter {
             cpu_ns: crate::clock::process_cpu_ns(),
             process: self.process as u32,
             flags: flags | self.rt_flags,
+            log_dropped: crate::logging::dropped_lines(),
             ..Status::default()
         };
+        if let Ok(mut l) = self.ledger.lock() {
+            // A forger that has gone quiet still gets its summary line.
+            l.summary_if_due(now);
+            st.foreign = l.by_topic();
+            st.foreign_publishers = l.publishers();
+        }
         latency.fill_status(&mut st);
         self.port.publish(st).map(|_| ())
     }
@@ -113,8 +124,12 @@ impl StatusReporter {
         self.publish(monotonic_ns(), c, latency, status_flags::READY)
     }
 
-    /// The last status, with final counters and percentiles.
+    /// The last status, with final counters and percentiles; the last summary of foreign
+    /// messages goes to the log.
     pub fn finish(&self, c: &Counters, latency: &Latency) -> Result<(), IpcError> {
+        if let Ok(mut l) = self.ledger.lock() {
+            l.final_summary();
+        }
         self.publish(
             monotonic_ns(),
             c,

@@ -40,6 +40,79 @@ pub fn bin_dir() -> PathBuf {
 /// An isolated iceoryx2 namespace and directory that clean up after themselves.
 pub use fes_runtime::scratch::Scratch as Namespace;
 
+/// A `fes-rogue` process: not the session's, publishing on its topics (see its `--help`).
+/// Killed by PID on drop if it still runs.
+#[derive(Debug)]
+pub struct Rogue {
+    child: Child,
+}
+
+impl Rogue {
+    /// Starts it in `ns` with `args` (`--topic command --count 300`, ...).
+    pub fn start(ns: &Namespace, args: &[&str]) -> Self {
+        let child = Command::new(bin_dir().join("fes-rogue"))
+            .args(["--namespace", &ns.name])
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start fes-rogue");
+        Self { child }
+    }
+
+    /// The rogue's PID.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Waits (at most 60 s) for it to finish; the number of messages it sent.
+    pub fn wait(mut self) -> u64 {
+        let start = Instant::now();
+        while self.child.try_wait().ok().flatten().is_none() {
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "fes-rogue did not finish"
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let mut out = String::new();
+        if let Some(mut o) = self.child.stdout.take() {
+            use std::io::Read;
+            let _ = o.read_to_string(&mut out);
+        }
+        out.trim()
+            .strip_prefix("sent ")
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("fes-rogue printed {out:?}"))
+    }
+}
+
+impl Drop for Rogue {
+    fn drop(&mut self) {
+        if self.child.try_wait().ok().flatten().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// The test's own IPC node, trusting the processes this test starts (and the test itself, when
+/// it plays one of them): every subscriber drops what anyone else publishes.
+pub fn observer(name: &str, ns: &Namespace) -> fes_runtime::ipc::Ipc {
+    fes_runtime::ipc::Ipc::open_trusting(name, &ns.name, fes_runtime::trust::Trust::own_children())
+        .expect("open the test's IPC node")
+}
+
+/// The test's IPC node watching the session of the launcher `launcher_pid` (its children).
+pub fn observer_of(name: &str, ns: &Namespace, launcher_pid: u32) -> fes_runtime::ipc::Ipc {
+    fes_runtime::ipc::Ipc::open_trusting(
+        name,
+        &ns.name,
+        fes_runtime::trust::Trust::children_of(launcher_pid),
+    )
+    .expect("open the test's IPC node")
+}
+
 /// A running `fes-launch`; killed by PID on drop if it is still running.
 #[derive(Debug)]
 pub struct Launch {

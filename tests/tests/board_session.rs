@@ -13,7 +13,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use fes_runtime::ipc::{Ipc, Sub};
+use fes_runtime::ipc::Sub;
 use fes_shared::messages::{Sample, link_flags, sample_flags};
 use fes_tests::{
     BoardEvent, Finished, Launch, Namespace, QUICK_PROTOCOL, board_events, exclusive,
@@ -88,7 +88,7 @@ fn until_stimulating(ns: &Namespace, launch: &Launch, limit: Duration) -> Vec<Sa
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-    let ipc = Ipc::open("board_observer", &ns.name).unwrap();
+    let ipc = fes_tests::observer_of("board_observer", &ns, launch.pid());
     let samples: Sub<Sample> = ipc.polled_subscriber().unwrap();
     let mut seen = Vec::new();
     loop {

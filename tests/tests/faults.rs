@@ -11,7 +11,9 @@ use fes_runtime::ipc::{Ipc, Sub};
 use fes_shared::messages::{
     Command, Mode, Process, Sample, Status, command_flags, sample_flags, status_flags,
 };
-use fes_tests::{Launch, Namespace, Proc, QUICK_PROTOCOL, StallProbe, exclusive, write_config};
+use fes_tests::{
+    Launch, Namespace, Proc, QUICK_PROTOCOL, Rogue, StallProbe, exclusive, write_config,
+};
 
 const CONFIG: &str = QUICK_PROTOCOL;
 
@@ -32,7 +34,7 @@ struct Observer {
 
 impl Observer {
     fn new(ns: &Namespace) -> Self {
-        let ipc = Ipc::open("fault_observer", &ns.name).unwrap();
+        let ipc = fes_tests::observer("fault_observer", &ns);
         Self {
             samples: ipc.polled_subscriber().unwrap(),
             commands: ipc.polled_subscriber().unwrap(),
@@ -329,7 +331,7 @@ fn a_last_command_without_its_wake_up_does_not_lengthen_the_watchdog() {
     let config = write_config(&ns, "faults.toml", CONFIG);
     let probe = StallProbe::start(Duration::from_millis(1));
     let mut obs = Observer::new(&ns);
-    let ipc = Ipc::open("test_controller", &ns.name).unwrap();
+    let ipc = fes_tests::observer("test_controller", &ns);
     let commands = ipc.sole_publisher::<Command>().unwrap();
     let samples = ipc.subscriber::<Sample>().unwrap();
     let _acquisition = obs.start(Process::Acquisition, &ns, &config);
@@ -476,32 +478,6 @@ fn acquisition_restarted_after_kill_9_runs_with_the_same_peers() {
     }
 }
 
-/// A rogue beside the live controller: it answers every sample with a perfect command (the
-/// sample's seq and stamp) of its own, `count` times.
-fn inject(ns: &Namespace, obs: &mut Observer, rogue: Command, count: u64) -> u64 {
-    let ipc = Ipc::open("rogue_controller", &ns.name).unwrap();
-    let commands = ipc.publisher::<Command>().unwrap();
-    let samples = ipc.subscriber::<Sample>().unwrap();
-    let mut first_seq = None;
-    let mut sent = 0;
-    while sent < count {
-        samples.wait(Duration::from_millis(100)).unwrap();
-        while let Some(s) = samples.try_recv().unwrap() {
-            commands
-                .publish(Command {
-                    seq: s.seq,
-                    t_sample_ns: s.t_sample_ns,
-                    ..rogue
-                })
-                .unwrap();
-            first_seq.get_or_insert(s.seq);
-            sent += 1;
-        }
-        obs.drain();
-    }
-    first_seq.unwrap()
-}
-
 /// Reason code of `Reason::ForeignPublisher`.
 const FOREIGN_PUBLISHER: u32 = 7;
 
@@ -515,10 +491,11 @@ fn until_resting(obs: &mut Observer) {
     });
 }
 
-/// Rule 6: commands only from the session's one controller. A rogue publisher answers every
-/// sample before or after the controller with a command that is perfect in every field (its
-/// seq, its stamp, protocol mode), invalid ones too: none is ever applied, each stops
-/// stimulation, and the session resumes once the rogue is gone.
+/// Rule 6: commands only from the session's one controller. A rogue process (not started by
+/// the session's supervisor) answers every sample with a command that is perfect in every
+/// field (its seq, its stamp, protocol mode), invalid ones too: none is ever applied, none
+/// stops the session's own stimulation (a foreign publisher cannot deny service), and
+/// acquisition counts every one it dropped.
 #[test]
 fn commands_from_any_publisher_but_the_sessions_controller_are_never_applied() {
     let _machine = exclusive();
@@ -526,49 +503,24 @@ fn commands_from_any_publisher_but_the_sessions_controller_are_never_applied() {
     let config = write_config(&ns, "faults.toml", CONFIG);
     let (mut obs, _procs) = start_pipeline(&ns, &config);
     let rogues = [
-        ("valid, 300 us during a rest", 300.0, true),
-        ("above the limit", 1000.0, false),
-        ("NaN", f64::NAN, false),
+        ("valid, 300 us during a rest", "300", true),
+        ("above the limit", "1000", false),
+        ("NaN", "NaN", false),
     ];
     for (name, pw, in_rest) in rogues {
         obs.until_stimulating(40.0);
         if in_rest {
             until_resting(&mut obs);
         }
-        let rogue = Command {
-            pw_us: pw,
-            mode: Mode::Protocol as u32,
-            fes_share: 1.0,
-            ..Command::default()
-        };
-        let first = inject(&ns, &mut obs, rogue, 60);
-        obs.until(Duration::from_secs(2), "samples after the injection", |o| {
-            o.seen.iter().any(|s| s.seq > first + 62)
+        let from = obs.seen.len();
+        let sent = Rogue::start(&ns, &["--topic", "command", "--pw", pw, "--count", "300"]).wait();
+        assert_eq!(sent, 300, "{name}: the rogue did not send its commands");
+        obs.until(Duration::from_secs(2), "samples after the rogue", |o| {
+            o.seen.len() > from + 320
         });
-        let during: Vec<&Sample> = obs
-            .seen
-            .iter()
-            .filter(|s| (first + 2..=first + 60).contains(&s.seq))
-            .collect();
-        assert!(during.len() > 50, "{name}: {} samples", during.len());
-        // Rejected and counted as a trip: from the first tick after the injection on. (A
-        // rogue that falls silent for ten ticks lets the controller re-arm: the count allows
-        // for one such pause of the test process.)
-        let rejected = during
-            .iter()
-            .filter(|s| s.pw_us == 0.0 && s.trip_reason == FOREIGN_PUBLISHER)
-            .count();
-        assert!(
-            rejected * 2 >= during.len(),
-            "{name}: only {rejected} of {} samples rejected the rogue: {:?}",
-            during.len(),
-            during
-                .iter()
-                .map(|s| (s.seq, s.pw_us, s.trip_reason))
-                .collect::<Vec<_>>()
-        );
+        let during = &obs.seen[from..];
         // Never applied: where the controller asked for no stimulation, there was none.
-        for s in &during {
+        for s in during {
             let asked = obs.seen_commands.iter().find(|c| c.seq + 1 == s.seq);
             if asked.is_some_and(|c| c.pw_us == 0.0) {
                 assert_eq!(
@@ -582,9 +534,25 @@ fn commands_from_any_publisher_but_the_sessions_controller_are_never_applied() {
             obs.seen.iter().all(|s| s.pw_us <= 250.0),
             "{name}: stimulation above the protocol's peak: the rogue's"
         );
+        // Not a denial of service: no tick was held at 0 on the rogue's account, and the
+        // controller's stimulation went on while the rogue sent (3 s hold a ramp of the quick
+        // protocol).
+        assert!(
+            during.iter().all(|s| s.trip_reason != FOREIGN_PUBLISHER),
+            "{name}: the rogue's commands reached the interlock"
+        );
+        assert!(
+            during.iter().any(|s| s.pw_us >= 40.0),
+            "{name}: no stimulation while the rogue sent"
+        );
     }
-    // The rogue is gone: the controller's valid commands re-arm the interlock.
-    obs.until_stimulating(40.0);
+    // Every dropped command is counted, in acquisition's status.
+    obs.until(Duration::from_secs(3), "the count in the status", |o| {
+        o.statuses_seen
+            .iter()
+            .filter(|st| st.process == Process::Acquisition as u32)
+            .any(|st| st.foreign[1] >= 900)
+    });
 }
 
 /// Rule 6: a second controller started into a running session refuses to start, and the

@@ -17,7 +17,7 @@ use fes_controller_core::protocol::Protocol;
 use fes_estimator_core::fit::fit_logistic;
 use fes_estimator_core::session::EstimatorSession;
 use fes_runtime::clock::monotonic_ns;
-use fes_runtime::ipc::{Ipc, Wake};
+use fes_runtime::ipc::Wake;
 use fes_runtime::latency::{Hop, Latency};
 use fes_runtime::rt::RtReport;
 use fes_runtime::status::{Counters, StatusReporter};
@@ -66,7 +66,7 @@ fn check(wake: Wake, tag: &str) {
         mlockall: None,
         affinity: None,
     };
-    let ipc = Ipc::open("alloc_test", &ns.name).unwrap().with_wake(wake);
+    let ipc = fes_tests::observer("alloc_test", &ns).with_wake(wake);
     let samples_out = ipc.publisher::<Sample>().unwrap();
     let samples_in = ipc.subscriber::<Sample>().unwrap();
     let estimates_out = ipc.publisher::<Estimate>().unwrap();

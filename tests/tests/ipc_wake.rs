@@ -3,13 +3,13 @@
 
 use std::time::{Duration, Instant};
 
-use fes_runtime::ipc::{Ipc, Wake};
+use fes_runtime::ipc::Wake;
 use fes_shared::messages::Sample;
 use fes_tests::Namespace;
 
 fn check(wake: Wake, tag: &str) {
     let ns = Namespace::new(tag);
-    let ipc = Ipc::open("wake_test", &ns.name).unwrap().with_wake(wake);
+    let ipc = fes_tests::observer("wake_test", &ns).with_wake(wake);
     let publisher = ipc.publisher::<Sample>().unwrap();
     let subscriber = ipc.subscriber::<Sample>().unwrap();
 
@@ -44,7 +44,7 @@ fn check(wake: Wake, tag: &str) {
         std::thread::scope(|s| {
             s.spawn(|| {
                 // iceoryx2 ports stay on their thread: this one gets a node of its own.
-                let ipc = Ipc::open("wake_test_peer", &ns.name).unwrap();
+                let ipc = fes_tests::observer("wake_test_peer", &ns);
                 let publisher = ipc.publisher::<Sample>().unwrap();
                 std::thread::sleep(delay);
                 publisher

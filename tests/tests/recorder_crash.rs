@@ -5,7 +5,6 @@ use std::process::Command;
 use std::time::Duration;
 
 use fes_runtime::clock::{monotonic_ns, sleep_until};
-use fes_runtime::ipc::Ipc;
 use fes_shared::messages::{Process, Sample, Status, status_flags};
 use fes_tests::{Namespace, bin_dir, has_summary, read_recording, write_config};
 
@@ -16,7 +15,7 @@ fn after_kill_9_at_most_a_second_is_lost_and_the_file_is_recovered() {
     let config = write_config(&ns, "crash.toml", "[rt]\nenabled = false\n");
     let (killed, recovered) = (ns.dir.join("killed.mcap"), ns.dir.join("recovered.mcap"));
 
-    let ipc = Ipc::open("crash_test", &ns.name).unwrap();
+    let ipc = fes_tests::observer("crash_test", &ns);
     let samples = ipc.publisher::<Sample>().unwrap();
     let statuses = ipc.polled_subscriber::<Status>().unwrap();
     let mut recorder = Command::new(bin_dir().join("fes-recorder"))

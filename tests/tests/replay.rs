@@ -7,7 +7,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use fes_recording::reading::SessionLog;
-use fes_runtime::ipc::{Ipc, Sub};
+use fes_runtime::ipc::Sub;
 use fes_shared::messages::{Process, Sample, Status, estimate_flags};
 use fes_tests::{Launch, Namespace, bin_dir, exclusive, write_config};
 
@@ -40,7 +40,7 @@ fn hold_up_the_recorder(ns: &Namespace, launch: &Launch, hold: Duration) {
         );
         std::thread::sleep(Duration::from_millis(5));
     }
-    let ipc = Ipc::open("replay_probe", &ns.name).unwrap();
+    let ipc = fes_tests::observer_of("replay_probe", &ns, launch.pid());
     let samples: Sub<Sample> = ipc.polled_subscriber().unwrap();
     let statuses: Sub<Status> = ipc.polled_subscriber().unwrap();
     let mut published: Vec<u64> = Vec::new();

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fes_runtime::ipc::{Ipc, Sub};
+use fes_runtime::ipc::Sub;
 use fes_shared::messages::{Process, Sample};
 use fes_tests::{Namespace, Proc, QUICK_PROTOCOL, bin_dir, exclusive, write_config};
 
@@ -107,7 +107,7 @@ path = \"{}\"
             board.pty
         ),
     );
-    let ipc = Ipc::open("serial_observer", &ns.name).unwrap();
+    let ipc = fes_tests::observer("serial_observer", &ns);
     let samples: Sub<Sample> = ipc.polled_subscriber().unwrap();
     let mut procs: Vec<Proc> = [Process::Estimator, Process::Controller]
         .into_iter()

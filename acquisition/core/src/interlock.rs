@@ -268,7 +268,8 @@ impl Interlock {
         }
     }
 
-    /// Trips counted since start (not counting the initial unarmed state).
+    /// Trips counted since start: every fault that began while armed or before the first arm
+    /// (the unarmed state itself is not one).
     pub fn trips(&self) -> u64 {
         self.trips
     }
@@ -353,7 +354,10 @@ impl Interlock {
     }
 
     fn trip_with(&mut self, reason: Reason) -> bool {
-        let newly = self.trip == Reason::None;
+        // A fault before the first arm (or after a release) counts too: not being armed yet is
+        // no excuse for a NaN or an out-of-range command.
+        let newly = self.trip == Reason::None
+            || (self.trip == Reason::NotArmed && reason != Reason::NotArmed);
         if newly {
             self.trips += 1;
         }
@@ -719,6 +723,21 @@ mod tests {
         assert_eq!(prev, 300.0);
         let v = run(&mut il, &mut t, 1, Some(cmd(0.0)));
         assert_eq!(v.drive.pw_us, 0.0);
+    }
+
+    /// A counter that is honest from the start: a bad command before the first arm is a trip
+    /// like any later one (it was not counted before).
+    #[test]
+    fn rule5_a_fault_before_the_first_arm_is_counted() {
+        let mut il = Interlock::new(limits());
+        let mut t = 0;
+        let v = run(&mut il, &mut t, 1, Some(cmd(f64::NAN)));
+        assert_eq!((v.drive.pw_us, v.reason), (0.0, Reason::NonFiniteCommand));
+        assert!(v.newly_tripped);
+        assert_eq!(il.trips(), 1);
+        // The same fault again is the same trip.
+        run(&mut il, &mut t, 3, Some(cmd(f64::NAN)));
+        assert_eq!(il.trips(), 1);
     }
 
     #[test]

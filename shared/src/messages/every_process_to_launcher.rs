@@ -58,8 +58,10 @@ impl Process {
 /// History: V1, first layout. V2, `skipped_inputs` after `cpu_ns` (estimators skip non-finite
 /// inputs and count them). V3, `stim_off_ns` after `skipped_inputs` (when acquisition last
 /// turned stimulation off, for the fault tests and anyone timing a stop without reading logs).
+/// V4, `foreign`, `foreign_publishers` and `log_dropped` after `stim_off_ns` (messages from
+/// outside the session, dropped; log lines a full log pipe cost).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Pod, Zeroable)]
-#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::StatusV3"))]
+#[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name("fes::StatusV4"))]
 #[repr(C)]
 pub struct Status {
     /// Last tick this process handled.
@@ -91,6 +93,14 @@ pub struct Status {
     /// a status at once whenever it changes (the shutdown's goes in the final status), so a
     /// watcher that keeps up with the topic sees every stop.
     pub stim_off_ns: u64,
+    /// Messages this process received from publishers outside the session and dropped, per
+    /// topic in the order of [`super::TOPICS`] (docs/design.md, "Trust").
+    pub foreign: [u64; 6],
+    /// Distinct foreign publishers behind them (per topic).
+    pub foreign_publishers: u64,
+    /// Log lines dropped because the log's reader did not keep up (the process never waits
+    /// for its log).
+    pub log_dropped: u64,
     pub lat_count: [u64; HOPS],
     pub lat_p50_ns: [u64; HOPS],
     pub lat_p99_ns: [u64; HOPS],
@@ -119,6 +129,9 @@ uint64 interlock_trips
 uint64 cpu_ns
 uint64 skipped_inputs
 uint64 stim_off_ns
+uint64[6] foreign
+uint64 foreign_publishers
+uint64 log_dropped
 uint64[5] lat_count
 uint64[5] lat_p50_ns
 uint64[5] lat_p99_ns
@@ -129,7 +142,7 @@ uint32 flags
 "
 );
 
-const _: () = assert!(core::mem::size_of::<Status>() == 304);
+const _: () = assert!(core::mem::size_of::<Status>() == 368);
 
 /// Number of [`Hop`]s; the length of the `lat_*` arrays in [`Status`].
 pub const HOPS: usize = 5;

@@ -32,6 +32,16 @@ pub use every_process_to_launcher::{HOPS, Hop, Process, Status, status_flags};
 
 use bytemuck::Pod;
 
+/// Every topic, in the order of `Status::foreign` (foreign messages dropped per topic).
+pub const TOPICS: [&str; 6] = [
+    "sample",
+    "command",
+    "estimate",
+    "calibration",
+    "status",
+    "link",
+];
+
 /// What every payload shares: its header, its iceoryx2 type name and its ROS 2 schema.
 pub trait Message: Pod + std::fmt::Debug + Default + Send + 'static {
     /// Last path element of the topic, for example `sample` in `fes/sample`.
