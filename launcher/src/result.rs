@@ -5,6 +5,7 @@
 //! Format 1 (add fields freely; rename or remove only with a new `format`):
 //! ```json
 //! { "format": 1, "session_id": "20261216-135302-bsim1", "result": "ok", "failure": null,
+//!   "warnings": [],
 //!   "wall_s": 20.0, "recording": "recordings/….mcap", "summary": "recordings/….summary.txt",
 //!   "processes": [ { "name": "acquisition", "pid": 29011, "exit": "exit status: 0",
 //!                    "exit_code": 0, "signal": null, "killed": false, "clean": true,
@@ -28,9 +29,14 @@ use crate::summary::{ProcessEnd, Summary};
 pub struct SessionResult {
     pub format: u32,
     pub session_id: String,
-    /// "ok" when every process started, ran and stopped cleanly (the launcher's exit status 0).
+    /// "ok" when every process started, ran and stopped cleanly with nothing to warn of;
+    /// "warnings" when it did but `warnings` says what else went wrong (both exit status 0);
+    /// "failed" otherwise.
     pub result: &'static str,
     pub failure: Option<String>,
+    /// One sentence per thing that went wrong without failing the session (foreign messages
+    /// dropped, log lines dropped, a process that left no final sample).
+    pub warnings: Vec<String>,
     pub wall_s: f64,
     pub recording: PathBuf,
     pub summary: PathBuf,
@@ -93,6 +99,12 @@ pub struct StatusResult {
     /// Monotonic time (ns) at which acquisition last turned stimulation off; 0 if never (and
     /// in the other processes).
     pub stim_off_ns: u64,
+    /// Messages from outside the session, dropped, per topic (`sample`, `command`, ...; only
+    /// those with any).
+    pub foreign: std::collections::BTreeMap<&'static str, u64>,
+    pub foreign_publishers: u64,
+    /// Log lines lost to a log reader that did not keep up.
+    pub log_dropped: u64,
     pub cpu_s: f64,
     pub uptime_s: f64,
 }
@@ -133,8 +145,9 @@ impl SessionResult {
         Self {
             format: 1,
             session_id: s.session_id.clone(),
-            result: if s.ok() { "ok" } else { "failed" },
+            result: s.verdict(),
             failure: s.failure.clone(),
+            warnings: s.warnings(),
             wall_s: s.wall.as_secs_f64(),
             recording: s.recording.clone(),
             summary: summary_path.into(),
@@ -193,6 +206,14 @@ fn status(s: &Status) -> StatusResult {
         dropped: s.dropped,
         skipped_inputs: s.skipped_inputs,
         stim_off_ns: s.stim_off_ns,
+        foreign: fes_shared::messages::TOPICS
+            .iter()
+            .zip(s.foreign)
+            .filter(|(_, n)| *n > 0)
+            .map(|(t, n)| (*t, n))
+            .collect(),
+        foreign_publishers: s.foreign_publishers,
+        log_dropped: s.log_dropped,
         cpu_s: s.cpu_ns as f64 / 1e9,
         uptime_s: s.uptime_ns as f64 / 1e9,
     }

@@ -295,6 +295,10 @@ pub fn run(args: &Args) -> anyhow::Result<Outcome> {
     )
     .with_board(session.board.as_ref())
     .with_live(session.live.as_ref());
+    let summary = match session.ipc.ledger().lock() {
+        Ok(l) => summary.with_launcher_foreign(l.by_topic(), l.publishers()),
+        Err(_) => summary,
+    };
     drop(session);
     remove_namespace_leftovers(&ns);
     write_outputs(args, &session_id, &summary);

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use fes_runtime::latency::{Hop, Percentiles};
 use fes_shared::config::{Config, TICK_S};
-use fes_shared::messages::{Calibration, Link, Process, Status, link_flags, status_flags};
+use fes_shared::messages::{Calibration, Link, Process, Status, TOPICS, link_flags, status_flags};
 
 use crate::board::Board;
 use crate::live_view::LiveView;
@@ -82,6 +82,9 @@ pub struct Summary {
     /// With `--live`: the live view's URL, PID and how it ended (it is not essential: it does
     /// not count in [`Summary::ok`]).
     pub live: Option<LiveEnd>,
+    /// The foreign messages the launcher itself dropped (status, calibration, link), per topic,
+    /// and from how many publishers.
+    pub launcher_foreign: ([u64; TOPICS.len()], u64),
 }
 
 /// How the live view of a session ended.
@@ -117,6 +120,97 @@ impl Summary {
             link: monitor.link,
             failure: ended.failure.map(str::to_owned),
             live: None,
+            launcher_foreign: ([0; TOPICS.len()], 0),
+        }
+    }
+
+    /// The foreign messages the launcher's own subscribers dropped.
+    pub fn with_launcher_foreign(mut self, by_topic: [u64; TOPICS.len()], publishers: u64) -> Self {
+        self.launcher_foreign = (by_topic, publishers);
+        self
+    }
+
+    /// What went wrong in a session that otherwise ran as prescribed, one sentence each: the
+    /// summary prints them, the result carries them, and `result` is then not a plain "ok".
+    pub fn warnings(&self) -> Vec<String> {
+        let mut w = Vec::new();
+        let mut foreign: Vec<(String, [u64; TOPICS.len()], u64)> = self
+            .ends
+            .iter()
+            .filter_map(|e| {
+                e.status.map(|st| {
+                    (
+                        e.process.name().to_string(),
+                        st.foreign,
+                        st.foreign_publishers,
+                    )
+                })
+            })
+            .collect();
+        foreign.push((
+            "launcher".into(),
+            self.launcher_foreign.0,
+            self.launcher_foreign.1,
+        ));
+        let seen: Vec<String> = foreign
+            .iter()
+            .filter(|(_, by, _)| by.iter().any(|n| *n > 0))
+            .map(|(who, by, publishers)| {
+                let topics: Vec<String> = TOPICS
+                    .iter()
+                    .zip(by)
+                    .filter(|(_, n)| **n > 0)
+                    .map(|(t, n)| format!("{n} {t}"))
+                    .collect();
+                format!(
+                    "{who} {} (from {publishers} publisher(s))",
+                    topics.join(", ")
+                )
+            })
+            .collect();
+        if !seen.is_empty() {
+            w.push(format!(
+                "foreign messages dropped: {}; sent by processes that are not this session's, never used or recorded",
+                seen.join("; ")
+            ));
+        }
+        for e in &self.ends {
+            if let Some(st) = e.status
+                && st.log_dropped > 0
+            {
+                w.push(format!(
+                    "{} dropped {} log lines: its log's reader did not keep up",
+                    e.process.name(),
+                    st.log_dropped
+                ));
+            }
+        }
+        for p in [Process::Acquisition, Process::Recorder] {
+            let end = self.ends.iter().find(|e| e.process == p);
+            if end.is_some_and(|e| e.pid.is_some() && !e.clean) {
+                w.push(match p {
+                    Process::Acquisition => format!(
+                        "acquisition did not stop cleanly ({}): the recording has no final sample, so it does not show stimulation going off",
+                        end.map_or("", |e| e.exit.as_str())
+                    ),
+                    _ => format!(
+                        "the recorder did not stop cleanly ({}): the recording was not finished (no final sample, no summary); `fes-recorder recover` rebuilds what it holds",
+                        end.map_or("", |e| e.exit.as_str())
+                    ),
+                });
+            }
+        }
+        w
+    }
+
+    /// "ok", "warnings" (it ran as prescribed, but see [`Self::warnings`]) or "failed".
+    pub fn verdict(&self) -> &'static str {
+        if !self.ok() {
+            "failed"
+        } else if self.warnings().is_empty() {
+            "ok"
+        } else {
+            "warnings"
         }
     }
 
@@ -160,13 +254,21 @@ impl Summary {
         self.calibration_line(&mut s);
         self.recording_lines(&mut s);
         self.process_lines(&mut s);
+        let warnings = self.warnings();
+        for w in &warnings {
+            let _ = writeln!(s, "WARNING          {w}");
+        }
         if let Some(f) = &self.failure {
             let _ = writeln!(s, "FAILED           {f}");
         }
         let _ = write!(
             s,
             "result           {}",
-            if self.ok() { "ok" } else { "FAILED" }
+            match (self.ok(), warnings.len()) {
+                (false, _) => "FAILED".to_string(),
+                (true, 0) => "ok".to_string(),
+                (true, n) => format!("ok, with {n} warning(s) above"),
+            }
         );
         s
     }

@@ -56,16 +56,24 @@ fn choose<'a>(level: Option<&'a str>, env: Option<&'a str>) -> (&'a str, &'stati
     }
 }
 
+/// The writer every process logs through: a queue of [`LOG_QUEUE_LINES`] to a thread that
+/// writes to `out`, dropping (and counting) what does not fit.
+fn non_blocking<W: std::io::Write + Send + 'static>(
+    out: W,
+) -> (tracing_appender::non_blocking::NonBlocking, WorkerGuard) {
+    NonBlockingBuilder::default()
+        .lossy(true)
+        .buffered_lines_limit(LOG_QUEUE_LINES)
+        .thread_name("log-writer")
+        .finish(out)
+}
+
 /// Initialises logging with [`filter`]. Keep the returned guard alive for the whole process:
 /// every line is tagged with `process` (acquisition, estimator, controller, recorder, liveview
 /// or launcher) through it.
 pub fn init(level: Option<&str>, process: &'static str) -> Result<LogGuard, String> {
     let filter = filter(level)?;
-    let (writer, worker) = NonBlockingBuilder::default()
-        .lossy(true)
-        .buffered_lines_limit(LOG_QUEUE_LINES)
-        .thread_name("log-writer")
-        .finish(std::io::stderr());
+    let (writer, worker) = non_blocking(std::io::stderr());
     let _ = DROPPED.set(writer.error_counter());
     tracing_subscriber::fmt()
         .with_env_filter(filter)
@@ -98,6 +106,45 @@ mod tests {
         assert_eq!(choose(None, Some("debug")), ("debug", "RUST_LOG"));
         assert_eq!(choose(None, Some(" ")), ("info", "the default"));
         assert_eq!(choose(None, None), ("info", "the default"));
+    }
+
+    /// A stderr that never takes a byte (a pipe nobody reads): the thread that logs goes on at
+    /// once, the lines that do not fit are counted, none waits.
+    #[test]
+    fn a_log_that_never_drains_costs_the_logging_thread_nothing_and_counts_what_it_drops() {
+        struct Stuck(std::sync::mpsc::Receiver<()>);
+        impl std::io::Write for Stuck {
+            fn write(&mut self, _: &[u8]) -> std::io::Result<usize> {
+                // Blocks until the test ends (the sender is dropped).
+                let _ = self.0.recv();
+                Err(std::io::ErrorKind::BrokenPipe.into())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let (release, stuck) = std::sync::mpsc::channel();
+        let (writer, guard) = non_blocking(Stuck(stuck));
+        let counter = writer.error_counter();
+        let subscriber = tracing_subscriber::fmt().with_writer(writer).finish();
+        let lines = 3 * LOG_QUEUE_LINES;
+        let started = std::time::Instant::now();
+        tracing::subscriber::with_default(subscriber, || {
+            for i in 0..lines {
+                tracing::warn!("line {i}");
+            }
+        });
+        let elapsed = started.elapsed();
+        let dropped = counter.dropped_lines();
+        // The writer holds one line in its blocked write, the queue LOG_QUEUE_LINES more.
+        assert!(
+            dropped >= lines - LOG_QUEUE_LINES - 1 && dropped < lines,
+            "{dropped} of {lines} lines dropped"
+        );
+        // A hang guard, not a timing claim: a blocking writer would never have returned.
+        assert!(elapsed < std::time::Duration::from_secs(30));
+        drop(release);
+        drop(guard);
     }
 
     #[test]

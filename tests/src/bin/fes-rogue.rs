@@ -15,7 +15,7 @@ use fes_shared::messages::{
     Calibration, Command, Estimate, Mode, Process, Sample, Status, sample_flags, status_flags,
 };
 
-const USAGE: &str = "usage: fes-rogue --namespace NS --topic command|estimate|sample|status|calibration [--pw US] [--mode protocol|assist] [--count N] [--seconds S] [--busy]";
+const USAGE: &str = "usage: fes-rogue --namespace NS --topic command|estimate|sample|status|calibration [--pw US] [--mode protocol|assist] [--count N] [--seconds S] [--busy] [--session-of PID]\n  --session-of PID  the session it answers is PID's children (a launcher's); default: its own siblings";
 
 #[derive(Debug)]
 struct Args {
@@ -26,6 +26,7 @@ struct Args {
     count: u64,
     seconds: f64,
     busy: bool,
+    session_of: Option<u32>,
 }
 
 fn parse() -> anyhow::Result<Args> {
@@ -37,6 +38,7 @@ fn parse() -> anyhow::Result<Args> {
         count: u64::MAX,
         seconds: f64::INFINITY,
         busy: false,
+        session_of: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(flag) = it.next() {
@@ -55,6 +57,7 @@ fn parse() -> anyhow::Result<Args> {
             "--count" => a.count = value()?.parse()?,
             "--seconds" => a.seconds = value()?.parse()?,
             "--busy" => a.busy = true,
+            "--session-of" => a.session_of = Some(value()?.parse()?),
             "--help" | "-h" => {
                 println!("{USAGE}");
                 std::process::exit(0);
@@ -87,7 +90,10 @@ fn forged_estimate(s: &Sample) -> Estimate {
 
 fn run(a: &Args) -> anyhow::Result<u64> {
     // It listens to the session's samples like anyone may; what it sends is the question.
-    let ipc = Ipc::open_trusting("rogue", &a.namespace, Trust::siblings())?;
+    let trust = a
+        .session_of
+        .map_or_else(Trust::siblings, Trust::children_of);
+    let ipc = Ipc::open_trusting("rogue", &a.namespace, trust)?;
     let samples = ipc.subscriber::<Sample>()?;
     let commands = ipc.publisher::<Command>()?;
     let estimates = ipc.publisher::<Estimate>()?;
