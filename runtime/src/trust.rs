@@ -211,10 +211,19 @@ impl Gate {
         if !self.spend_lookup(now_ns) {
             return Verdict::Foreign;
         }
-        let Some(role) = self.qualifies(pid, lookup) else {
+        let Some(mut role) = self.qualifies(pid, lookup) else {
             self.remember_foreign(node);
             return Verdict::Foreign;
         };
+        if self.trust.names == Names::Any && self.owners.len() > 1 {
+            // The benchmark's stand-ins all run one binary: each takes a free slot.
+            match (0..self.pinned.len()).find(|&i| {
+                self.pinned[i].is_none_or(|(_, old)| self.qualifies(old, lookup).is_none())
+            }) {
+                Some(free) => role = free,
+                None => return Verdict::Foreign,
+            }
+        }
         match self.pinned[role] {
             // The pinned one still runs: a second owner does not take over (not remembered:
             // it is asked again, within the budget, once the first has gone).
@@ -515,6 +524,16 @@ mod tests {
             Verdict::Session(Some(Process::Controller))
         );
         assert_eq!(g.classify(2, 7, 0, &lookup), Verdict::Foreign);
+    }
+
+    #[test]
+    fn under_any_binary_trust_each_child_is_trusted_on_a_shared_topic() {
+        let procs = [(1, SUP, "fes-bench", true), (2, SUP, "fes-bench", true)];
+        let lookup = table(&procs);
+        let mut g = Gate::new(Trust::children_of(SUP).any_binary(), "status");
+        assert_eq!(g.classify(10, 1, 0, &lookup), Verdict::Session(None));
+        assert_eq!(g.classify(20, 2, 0, &lookup), Verdict::Session(None));
+        assert_eq!(g.classify(10, 1, 0, &lookup), Verdict::Session(None));
     }
 
     #[test]
