@@ -71,6 +71,22 @@ mod tests {
         assert!(value("LimitRTPRIO").is_some() && value("LimitMEMLOCK").is_some());
     }
 
+    /// The processes' IPC root is `$XDG_RUNTIME_DIR/fes`: a service has no login session, so
+    /// the unit must give it a private runtime directory and point XDG_RUNTIME_DIR there, or
+    /// production falls back to /tmp.
+    #[test]
+    fn the_unit_gives_the_session_a_private_runtime_directory() {
+        let dir = value("RuntimeDirectory").expect("RuntimeDirectory");
+        assert_eq!(value("RuntimeDirectoryMode"), Some("0700"));
+        let xdg = format!("XDG_RUNTIME_DIR=/run/{dir}");
+        assert!(
+            UNIT.lines()
+                .filter_map(|l| l.strip_prefix("Environment="))
+                .any(|v| v.trim() == xdg),
+            "no Environment={xdg}"
+        );
+    }
+
     #[test]
     fn the_unit_cannot_be_enabled_to_stimulate_at_every_boot() {
         assert!(

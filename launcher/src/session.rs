@@ -330,8 +330,14 @@ fn process_args(
             cfg.device.source.to_string()
         },
     ];
-    if let Some(b) = board {
-        common.extend(["--serial-path".into(), b.pty.clone()]);
+    match board {
+        Some(b) => common.extend(["--serial-path".into(), b.pty.clone()]),
+        // `--source serial --serial-path X` (or the config's path): every process must see the
+        // same effective config, and acquisition must open that port.
+        None if cfg.device.source == fes_shared::config::Source::Serial => {
+            common.extend(["--serial-path".into(), cfg.device.serial.path.clone()]);
+        }
+        None => {}
     }
     // Without --log-level every process reads the RUST_LOG it inherits, as the launcher did.
     if let Some(level) = &args.common.log_level {
@@ -577,4 +583,36 @@ pub fn size_mib(path: &Path) -> Option<f64> {
     std::fs::metadata(path)
         .ok()
         .map(|m| m.len() as f64 / (1024.0 * 1024.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    /// `fes-launch --source serial --serial-path X` without `--board`: every process gets the
+    /// port (before, acquisition opened the config's path instead).
+    #[test]
+    fn a_serial_path_on_the_command_line_reaches_every_process() {
+        let config = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/default.toml");
+        let args = Args::try_parse_from([
+            "fes-launch",
+            "--config",
+            config,
+            "--source",
+            "serial",
+            "--serial-path",
+            "/dev/ttyACM7",
+        ])
+        .unwrap();
+        let cfg = args.common.load().unwrap();
+        let argv = process_args(&args, &cfg, None);
+        let at = argv
+            .iter()
+            .position(|a| a == "--serial-path")
+            .expect("--serial-path passed on");
+        assert_eq!(argv[at + 1], "/dev/ttyACM7");
+        let source = argv.iter().position(|a| a == "--source").unwrap();
+        assert_eq!(argv[source + 1], "serial");
+    }
 }

@@ -5,6 +5,7 @@
 //! It is one more subscriber of the pipeline and nothing else: not real-time, outbound only, with
 //! bounded queues everywhere, and never a reason for a publisher to wait (see [`relay`]).
 
+pub mod client_guard;
 pub mod relay;
 pub mod scheduling;
 pub mod server;

@@ -52,7 +52,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     let ctx = foxglove::Context::new();
     let ipc = Ipc::open("liveview", &cfg.session.namespace)?;
     let mut relays = Relays::open(&ipc, &ctx)?;
-    let handle = server::start(args.listen, &ctx, runtime.handle())
+    let served = server::start(args.listen, &ctx, runtime.handle())
         .with_context(|| format!("serve on {}", args.listen))?;
     info!(
         "live view of namespace '{}' on {}",
@@ -69,7 +69,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         sleep_until(next);
         relays.forward_all(wall_offset)?;
     }
-    handle.stop().wait_blocking();
+    served.stop();
     let counts: Vec<String> = relays
         .counts()
         .into_iter()

@@ -34,7 +34,15 @@ struct Observer {
 
 impl Observer {
     fn new(ns: &Namespace) -> Self {
-        let ipc = fes_tests::observer("fault_observer", &ns);
+        Self::with(fes_tests::observer("fault_observer", ns))
+    }
+
+    /// Watching the session of the launcher `pid` (its children).
+    fn of_launcher(ns: &Namespace, pid: u32) -> Self {
+        Self::with(fes_tests::observer_of("fault_observer", ns, pid))
+    }
+
+    fn with(ipc: Ipc) -> Self {
         Self {
             samples: ipc.polled_subscriber().unwrap(),
             commands: ipc.polled_subscriber().unwrap(),
@@ -1076,7 +1084,7 @@ fn a_recording_shows_stimulation_off_after_the_controller_is_killed_under_the_la
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-    let mut obs = Observer::new(&ns);
+    let mut obs = Observer::of_launcher(&ns, launch.pid());
     obs.until_ramping_up();
     let pid = launch
         .child_pid("fes-controller")

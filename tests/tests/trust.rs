@@ -342,3 +342,34 @@ fn a_full_log_pipe_never_stops_the_tick_or_the_stop() {
     );
     drop(reader);
 }
+
+/// A management segment that is not iceoryx2's (left by another user, or written over) made
+/// start-up fail with "UnableToGenerateUniqueNodeId" and nothing else: the error now names the
+/// file and what to do.
+#[test]
+fn a_spoiled_management_segment_is_named_in_the_start_up_error() {
+    let ns = Namespace::new("spoiled_mgmt");
+    // The namespace's segment as iceoryx2 leaves it, then written over.
+    drop(Ipc::open("first", &ns.name).unwrap());
+    let prefix = fes_runtime::ipc::file_prefix(&ns.name);
+    let file = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with(&prefix) && n.ends_with("global_mgmt"))
+        })
+        .expect("iceoryx2 leaves the namespace's management segment");
+    std::fs::write(&file, b"x").unwrap();
+    let e = Ipc::open("spoiled", &ns.name).expect_err("a node on a spoiled segment");
+    let _ = std::fs::remove_file(&file);
+    let source = std::error::Error::source(&e)
+        .map(|s| s.to_string())
+        .unwrap_or_default();
+    assert!(
+        source.contains(&file.display().to_string()) && source.contains("remove it"),
+        "{e}: {source}"
+    );
+}

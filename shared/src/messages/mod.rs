@@ -106,6 +106,25 @@ pub(crate) use impl_message;
 mod tests {
     use super::*;
 
+    /// `Status::foreign` is indexed by `TOPICS`: every message's topic is there, once.
+    #[test]
+    fn topics_lists_every_message_once() {
+        let all = [
+            Sample::TOPIC,
+            Command::TOPIC,
+            Estimate::TOPIC,
+            Calibration::TOPIC,
+            Status::TOPIC,
+            Link::TOPIC,
+        ];
+        let mut listed = TOPICS.to_vec();
+        listed.sort_unstable();
+        let mut all = all.to_vec();
+        all.sort_unstable();
+        assert_eq!(listed, all);
+        assert_eq!(Status::default().foreign.len(), TOPICS.len());
+    }
+
     /// Size in bytes of a ROS 2 primitive, or of a fixed array of them.
     fn ros_size(ty: &str) -> usize {
         let (base, count) = match ty.split_once('[') {
