@@ -89,29 +89,47 @@ mode = \"assist\"
 period_s = 4.0
 ";
 
-/// The defect this guards against: a forger on the estimate topic made the controller start
-/// assist at tick 12, long before the real calibration, and drive FES and the motor from its
-/// numbers. Forged calibrated estimates (busy-polling, answering every sample) and a forged
-/// calibration from the first tick on: the controller stays in the protocol until the
-/// estimator's own calibration, and counts what it dropped.
-#[test]
-fn forged_estimates_and_calibrations_never_steer_assist() {
-    let _machine = exclusive();
-    let ns = Namespace::new("forged_est");
+/// What acquisition applied in one assist session: every sample's pulse width and motor
+/// torque, and the first tick the controller assisted at.
+struct Applied {
+    pw_us: Vec<f64>,
+    first_assist: Option<u64>,
+    forged: (u64, u64),
+    dropped: (u64, u64),
+}
+
+/// An assist session of `ticks` ticks on the virtual subject, with a busy forger of calibrated
+/// estimates and one of calibrations from the first tick on if `forged`.
+fn assist_session(name: &str, ticks: usize, forged: bool) -> Applied {
+    let ns = Namespace::new(name);
     let config = write_config(&ns, "assist.toml", &format!("{QUICK_PROTOCOL}{ASSIST}"));
     let mut w = Watch::new(&ns);
+    let samples: Sub<Sample> = w._ipc.polled_subscriber().unwrap();
     let _procs: Vec<Proc> = [Process::Estimator, Process::Controller]
         .into_iter()
         .map(|p| w.start(p, &ns, &config))
         .collect();
-    let estimates = Rogue::start(&ns, &["--topic", "estimate", "--busy", "--seconds", "6"]);
-    let calibrations = Rogue::start(&ns, &["--topic", "calibration", "--seconds", "6"]);
+    let rogues = forged.then(|| {
+        (
+            Rogue::start(&ns, &["--topic", "estimate", "--busy", "--seconds", "8"]),
+            Rogue::start(&ns, &["--topic", "calibration", "--seconds", "8"]),
+        )
+    });
     let _acquisition = w.start(Process::Acquisition, &ns, &config);
-    let (forged_estimates, forged_calibrations) = (estimates.wait(), calibrations.wait());
-    assert!(
-        forged_estimates > 300 && forged_calibrations > 300,
-        "the rogues sent {forged_estimates} estimates, {forged_calibrations} calibrations"
-    );
+    let mut seen: Vec<Sample> = Vec::new();
+    let start = Instant::now();
+    while seen.len() < ticks {
+        while let Some(s) = samples.try_recv().unwrap() {
+            seen.push(s);
+        }
+        w.drain();
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "{name}: too slow"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let forged = rogues.map_or((0, 0), |(e, c)| (e.wait(), c.wait()));
     w.drain();
     // Before the estimator's own calibration: the protocol only, never assist, no motor torque.
     let calibrated = w.calibrated_at_ns.unwrap_or(u64::MAX);
@@ -120,22 +138,85 @@ fn forged_estimates_and_calibrations_never_steer_assist() {
         .iter()
         .filter(|c| c.t_publish_ns < calibrated)
         .collect();
-    assert!(before.len() > 300, "{} commands seen", before.len());
     assert!(
         before
             .iter()
             .all(|c| c.mode != Mode::Assist as u32 && c.motor_nm == 0.0),
-        "the controller assisted on forged estimates: {:?}",
+        "{name}: the controller assisted before the estimator's calibration: {:?}",
         before.iter().find(|c| c.mode == Mode::Assist as u32)
     );
     let ctl = w.latest(Process::Controller).expect("a controller status");
+    Applied {
+        pw_us: seen.iter().take(ticks).map(|s| s.pw_us).collect(),
+        first_assist: w
+            .seen_commands
+            .iter()
+            .find(|c| c.mode == Mode::Assist as u32)
+            .map(|c| c.seq),
+        forged,
+        dropped: (
+            ctl.foreign[topic("estimate")],
+            ctl.foreign[topic("calibration")],
+        ),
+    }
+}
+
+fn describe(a: &Applied) -> String {
+    let on: Vec<f64> = a.pw_us.iter().copied().filter(|p| *p > 0.0).collect();
+    format!(
+        "{} ticks stimulated, mean {:.1} us, max {:.1} us, assist from tick {:?}",
+        on.len(),
+        on.iter().sum::<f64>() / on.len().max(1) as f64,
+        on.iter().copied().fold(0.0, f64::max),
+        a.first_assist
+    )
+}
+
+/// The defect this guards against: a forger on the estimate topic made the controller start
+/// assist at tick 12, long before the real calibration, and drive FES and the motor from its
+/// numbers. The same assist session twice on the seeded virtual subject, the second with busy
+/// forgers of calibrated estimates and of calibrations from the first tick on: the controller
+/// stays in the protocol until the estimator's own calibration, counts what it dropped, and
+/// what acquisition applies is the same.
+#[test]
+fn forged_estimates_and_calibrations_never_steer_assist() {
+    let _machine = exclusive();
+    const TICKS: usize = 1200;
+    let clean = assist_session("assist_clean", TICKS, false);
+    let forged = assist_session("assist_forged", TICKS, true);
+    println!("without a forger: {}", describe(&clean));
     println!(
-        "forged: {forged_estimates} estimates, {forged_calibrations} calibrations; the controller dropped {} estimates, {} calibrations from {} publisher(s), assisted on none",
-        ctl.foreign[topic("estimate")],
-        ctl.foreign[topic("calibration")],
-        ctl.foreign_publishers
+        "with forgers ({} estimates, {} calibrations sent; {} and {} dropped by the controller): {}",
+        forged.forged.0,
+        forged.forged.1,
+        forged.dropped.0,
+        forged.dropped.1,
+        describe(&forged)
     );
-    assert!(ctl.foreign[topic("estimate")] > 0 && ctl.foreign[topic("calibration")] > 0);
+    assert!(
+        forged.forged.0 > 300 && forged.forged.1 > 300,
+        "the rogues sent too little"
+    );
+    assert!(forged.dropped.0 > 0 && forged.dropped.1 > 0);
+    // The same prescription: assist starts when the real calibration allows, and the pulse
+    // widths applied have the same largest value (the virtual subject is seeded; a tick the
+    // machine delays can shift a ramp by a tick, not its peak).
+    assert!(
+        clean.first_assist.is_some(),
+        "no assist within {TICKS} ticks"
+    );
+    let shift = clean
+        .first_assist
+        .unwrap()
+        .abs_diff(forged.first_assist.unwrap_or(0));
+    assert!(shift <= 5, "assist started {shift} ticks apart");
+    let max = |a: &Applied| a.pw_us.iter().copied().fold(0.0, f64::max);
+    assert!(
+        (max(&clean) - max(&forged)).abs() <= 5.0,
+        "largest pulse width {} us without a forger, {} us with",
+        max(&clean),
+        max(&forged)
+    );
 }
 
 /// Forged samples (a FINAL one among them), a forged status and forged calibrations during a
@@ -372,4 +453,43 @@ fn a_spoiled_management_segment_is_named_in_the_start_up_error() {
         source.contains(&file.display().to_string()) && source.contains("remove it"),
         "{e}: {source}"
     );
+}
+
+/// Honest endings: a session whose recorder or acquisition was killed (kill -9) leaves a
+/// recording without the final sample, and the summary and the result say so in words, not
+/// only as an exit status.
+#[test]
+fn a_kill_9_that_leaves_no_final_sample_is_named_in_the_summary() {
+    let _machine = exclusive();
+    for (binary, said) in [
+        ("fes-recorder", "the recorder did not stop cleanly"),
+        ("fes-acquisition", "acquisition did not stop cleanly"),
+    ] {
+        let ns = Namespace::new("kill9_named");
+        let config = write_config(&ns, "kill.toml", QUICK_PROTOCOL);
+        let launch = Launch::start(&ns, &config, 60.0);
+        let start = Instant::now();
+        let pid = loop {
+            if let Some(pid) = launch.child_pid(binary) {
+                break pid;
+            }
+            assert!(start.elapsed() < Duration::from_secs(60), "no {binary}");
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        std::thread::sleep(Duration::from_secs(1));
+        let pid = rustix::process::Pid::from_raw(pid as i32).unwrap();
+        rustix::process::kill_process(pid, rustix::process::Signal::KILL).unwrap();
+        let run = launch.wait(Duration::from_secs(60));
+        let result = run.result();
+        assert_eq!(result["result"], "failed", "{binary}: {result:#}");
+        assert!(
+            result["warnings"].to_string().contains(said),
+            "{binary}: {result:#}"
+        );
+        assert!(
+            run.stdout.contains(&format!("WARNING          {said}")),
+            "{binary}: {}",
+            run.stdout
+        );
+    }
 }
