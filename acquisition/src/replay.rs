@@ -171,8 +171,9 @@ impl RecorderGate {
     }
 
     fn hear(&mut self) -> anyhow::Result<()> {
-        while let Some(st) = self.statuses.try_recv()? {
-            if st.process == Process::Recorder as u32 {
+        while let Some((st, origin)) = self.statuses.try_recv_from()? {
+            // The session's recorder, speaking for itself.
+            if st.process == Process::Recorder as u32 && origin.process == Some(Process::Recorder) {
                 self.recorded_ns = Some(self.recorded_ns.unwrap_or(0).max(st.t_sample_ns));
             }
         }

@@ -163,7 +163,7 @@ impl Summary {
                     .map(|(t, n)| format!("{n} {t}"))
                     .collect();
                 format!(
-                    "{who} {} (from {publishers} publisher(s))",
+                    "{who} {} (from {publishers} process(es))",
                     topics.join(", ")
                 )
             })

@@ -57,6 +57,9 @@ pub const WOKEN_BUFFER: usize = 256;
 /// time scale of 10. The recorder can fall that far behind before it loses anything, and nobody
 /// ever waits for it (safe overflow drops the oldest instead of blocking the publisher).
 pub const POLLED_BUFFER: usize = 2048;
+/// Foreign messages one receive drops before it returns to its caller ([`Sub::try_recv_from`]):
+/// a whole woken queue's worth, a few tens of microseconds.
+pub const MAX_DROPS_PER_RECEIVE: usize = WOKEN_BUFFER;
 /// Publishers per topic: every process publishes status; a restarted process needs a free slot
 /// while its dead predecessor is cleaned up.
 pub const MAX_PUBLISHERS: usize = 8;
@@ -425,8 +428,13 @@ impl<M: Topic> Sub<M> {
     }
 
     /// Like [`Self::try_recv`], with who sent the message.
+    ///
+    /// At most [`MAX_DROPS_PER_RECEIVE`] foreign messages are dropped per call; then it returns
+    /// None as if the queue were empty, so that a forger who publishes as fast as it is drained
+    /// cannot keep the caller from its own deadline (acquisition's watchdog stop). The rest is
+    /// drained on the next call.
     pub fn try_recv_from(&self) -> Result<Option<(M, Origin)>, IpcError> {
-        loop {
+        for _ in 0..=MAX_DROPS_PER_RECEIVE {
             let Some(sample) = self.port.receive().map_err(err("receive"))? else {
                 return Ok(None);
             };
@@ -455,6 +463,7 @@ impl<M: Topic> Sub<M> {
                 }
             }
         }
+        Ok(None)
     }
 
     /// When the next message of this periodic topic is due (monotonic ns), if known.

@@ -226,8 +226,12 @@ impl Gate {
         }
         match self.pinned[role] {
             // The pinned one still runs: a second owner does not take over (not remembered:
-            // it is asked again, within the budget, once the first has gone).
-            Some((_, old)) if self.qualifies(old, lookup) == Some(role) => Verdict::Foreign,
+            // it is asked again, within the budget, once the first has gone). A new node of the
+            // pinned PID is the pinned process's successor (a restart that got the same PID):
+            // the old process cannot be alive beside it.
+            Some((_, old)) if old != pid && self.qualifies(old, lookup) == Some(role) => {
+                Verdict::Foreign
+            }
             _ => {
                 self.pinned[role] = Some((node, pid));
                 Verdict::Session(self.role(role))
@@ -390,10 +394,13 @@ impl Ledger {
         self.by_topic
     }
 
-    /// Distinct foreign publishers seen (per topic), counting those not named one by one as
-    /// one more.
+    /// Distinct foreign processes seen (by PID, over every topic), counting those beyond the
+    /// named ones as one more.
     pub fn publishers(&self) -> u64 {
-        self.publishers.len() as u64 + u64::from(self.others > 0)
+        let mut pids: Vec<u32> = self.publishers.iter().map(|p| p.pid).collect();
+        pids.sort_unstable();
+        pids.dedup();
+        pids.len() as u64 + u64::from(self.others > 0)
     }
 
     /// The publishers named one by one.
@@ -492,6 +499,11 @@ mod tests {
         // The old one's late messages are now foreign.
         procs.remove(0);
         assert_eq!(g.classify(10, 1, 3, &table(&procs)), Verdict::Foreign);
+        // A restart that got the pinned PID again takes over at once.
+        assert_eq!(
+            g.classify(41, 4, 4, &table(&procs)),
+            Verdict::Session(Some(Process::Controller))
+        );
     }
 
     #[test]
@@ -568,7 +580,8 @@ mod tests {
         let by = l.by_topic();
         assert_eq!(by[topic_index("command")], 3);
         assert_eq!(by[topic_index("estimate")], 2);
-        assert_eq!(l.publishers(), 3);
+        // Two processes, one of them on two topics.
+        assert_eq!(l.publishers(), 2);
         assert!(l.describe_all().contains("command 3 from pid 4711"));
     }
 }

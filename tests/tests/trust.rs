@@ -493,3 +493,88 @@ fn a_kill_9_that_leaves_no_final_sample_is_named_in_the_summary() {
         );
     }
 }
+
+/// A forger flooding the command topic as fast as it can publish: acquisition keeps its tick
+/// (each receive drops a bounded number of foreign messages, then the loop is back at its
+/// deadline), applies none of the flood, and stops on SIGTERM; at worst the flood delays the
+/// controller's commands and the watchdog stops stimulation (docs/design.md, "Trust").
+#[test]
+fn a_command_flood_never_holds_up_the_tick() {
+    let _machine = exclusive();
+    let ns = Namespace::new("flood");
+    let config = write_config(&ns, "flood.toml", QUICK_PROTOCOL);
+    let mut w = Watch::new(&ns);
+    let samples: Sub<Sample> = w._ipc.polled_subscriber().unwrap();
+    let mut procs: Vec<Proc> = [
+        Process::Estimator,
+        Process::Controller,
+        Process::Acquisition,
+    ]
+    .into_iter()
+    .map(|p| w.start(p, &ns, &config))
+    .collect();
+    let flood = Rogue::start(
+        &ns,
+        &[
+            "--topic",
+            "command",
+            "--flood",
+            "--pw",
+            "300",
+            "--seconds",
+            "4",
+        ],
+    );
+    let mut seen: Vec<Sample> = Vec::new();
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(4) {
+        while let Some(s) = samples.try_recv().unwrap() {
+            seen.push(s);
+        }
+        w.drain();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let sent = flood.wait();
+    w.drain();
+    let acq = w
+        .latest(Process::Acquisition)
+        .copied()
+        .expect("acquisition's status");
+    println!(
+        "flood: {sent} commands in 4 s; acquisition published {} samples meanwhile, dropped {} foreign commands, {} deadline misses, {} trips",
+        seen.len(),
+        acq.foreign[topic("command")],
+        acq.deadline_misses,
+        acq.interlock_trips
+    );
+    assert!(
+        seen.len() >= 200,
+        "{} samples in 4 s under a flood",
+        seen.len()
+    );
+    assert!(
+        seen.iter().all(|s| s.pw_us <= 250.0),
+        "the flood's 300 us was applied"
+    );
+    assert!(acq.foreign[topic("command")] > 0);
+    // It still stops at once on request.
+    let acquisition = procs.pop().unwrap();
+    let _t = acquisition.signal(rustix::process::Signal::TERM);
+    loop {
+        w.drain();
+        if let Some(st) = w.statuses_seen.iter().find(|st| {
+            st.process == Process::Acquisition as u32 && st.flags & status_flags::FINAL != 0
+        }) {
+            println!(
+                "final status: ticks {}, stim_off_ns {}, t_publish_ns {}, signal at {_t}",
+                st.ticks, st.stim_off_ns, st.t_publish_ns
+            );
+            break;
+        }
+        assert!(
+            Instant::now() < start + Duration::from_secs(30),
+            "acquisition did not stop after the flood"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}

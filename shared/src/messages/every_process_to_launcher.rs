@@ -96,7 +96,7 @@ pub struct Status {
     /// Messages this process received from publishers outside the session and dropped, per
     /// topic in the order of [`super::TOPICS`] (docs/design.md, "Trust").
     pub foreign: [u64; 6],
-    /// Distinct foreign publishers behind them (per topic).
+    /// Distinct foreign processes behind them (by PID).
     pub foreign_publishers: u64,
     /// Log lines dropped because the log's reader did not keep up (the process never waits
     /// for its log).

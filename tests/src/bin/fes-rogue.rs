@@ -15,7 +15,7 @@ use fes_shared::messages::{
     Calibration, Command, Estimate, Mode, Process, Sample, Status, sample_flags, status_flags,
 };
 
-const USAGE: &str = "usage: fes-rogue --namespace NS --topic command|estimate|sample|status|calibration [--pw US] [--mode protocol|assist] [--count N] [--seconds S] [--busy] [--session-of PID]\n  --session-of PID  the session it answers is PID's children (a launcher's); default: its own siblings";
+const USAGE: &str = "usage: fes-rogue --namespace NS --topic command|estimate|sample|status|calibration [--pw US] [--mode protocol|assist] [--count N] [--seconds S] [--busy] [--flood] [--session-of PID]\n  --flood  commands in a tight loop, not one per sample\n  --session-of PID  the session it answers is PID's children (a launcher's); default: its own siblings";
 
 #[derive(Debug)]
 struct Args {
@@ -26,6 +26,7 @@ struct Args {
     count: u64,
     seconds: f64,
     busy: bool,
+    flood: bool,
     session_of: Option<u32>,
 }
 
@@ -38,6 +39,7 @@ fn parse() -> anyhow::Result<Args> {
         count: u64::MAX,
         seconds: f64::INFINITY,
         busy: false,
+        flood: false,
         session_of: None,
     };
     let mut it = std::env::args().skip(1);
@@ -57,6 +59,7 @@ fn parse() -> anyhow::Result<Args> {
             "--count" => a.count = value()?.parse()?,
             "--seconds" => a.seconds = value()?.parse()?,
             "--busy" => a.busy = true,
+            "--flood" => a.flood = true,
             "--session-of" => a.session_of = Some(value()?.parse()?),
             "--help" | "-h" => {
                 println!("{USAGE}");
@@ -102,6 +105,24 @@ fn run(a: &Args) -> anyhow::Result<u64> {
     let statuses = ipc.publisher::<Status>()?;
     let start = Instant::now();
     let mut sent = 0u64;
+    if a.flood {
+        // Every sample's stamp is unknown here: the flood carries the latest one seen.
+        let mut last = Sample::default();
+        while sent < a.count && start.elapsed().as_secs_f64() < a.seconds {
+            while let Some(s) = samples.try_recv()? {
+                last = s;
+            }
+            commands.publish(Command {
+                seq: last.seq,
+                t_sample_ns: last.t_sample_ns,
+                pw_us: a.pw_us,
+                mode: a.mode as u32,
+                ..Command::default()
+            })?;
+            sent += 1;
+        }
+        return Ok(sent);
+    }
     while sent < a.count && start.elapsed().as_secs_f64() < a.seconds {
         if !a.busy {
             samples.wait(Duration::from_millis(100))?;
