@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Parser;
 use fes_board::{Board, BoardConfig, Event, Identity, Output, Reason};
-use fes_link::{BoardKind, MAX_FRAME_LEN, encode};
+use fes_link::{BoardKind, Frame, MAX_FRAME_LEN, encode};
 use fes_runtime::clock::{monotonic_ns, sleep_until};
 use fes_runtime::shutdown::Shutdown;
 use fes_shared::config::Config;
@@ -57,6 +57,18 @@ struct Args {
     /// Send nothing after this many seconds of board time (the board keeps running).
     #[arg(long)]
     silent_after: Option<f64>,
+    /// A clock fault, for the host's clock check: every Reading claims this many times its
+    /// board time (2.0: each 10 ms tick says 20 ms).
+    #[arg(long, default_value_t = 1.0)]
+    clock_scale: f64,
+    /// A clock fault: from this many seconds of board time on, Readings count seq and time from
+    /// 0 again, as a board that restarted would.
+    #[arg(long)]
+    restart_after: Option<f64>,
+    /// A clock fault: from this many seconds of board time on, Readings carry a time 40 ms
+    /// earlier than the truth (one step back).
+    #[arg(long)]
+    time_back_after: Option<f64>,
     #[command(flatten)]
     docs: fes_about::Docs,
 }
@@ -80,15 +92,49 @@ fn version() -> [u8; 3] {
     ]
 }
 
+/// The clock faults of the command line, applied to the Readings the board sends.
+#[derive(Debug, Default)]
+struct ClockLie {
+    scale: f64,
+    restart_after_us: Option<u64>,
+    time_back_after_us: Option<u64>,
+    /// seq and time subtracted once the restart began.
+    restart_offset: Option<(u32, u64)>,
+}
+
+impl ClockLie {
+    fn apply(&mut self, t_us: u64, frame: &Frame) -> Frame {
+        let Frame::Reading(r) = frame else {
+            return frame.clone();
+        };
+        let mut r = r.clone();
+        r.t_board_us = (r.t_board_us as f64 * self.scale) as u64;
+        if self.time_back_after_us.is_some_and(|at| t_us >= at) {
+            r.t_board_us = r.t_board_us.saturating_sub(40_000);
+        }
+        if self.restart_after_us.is_some_and(|at| t_us >= at) {
+            let (seq0, t0) = *self
+                .restart_offset
+                .get_or_insert((r.seq, r.t_board_us.saturating_sub(10_000)));
+            r.seq -= seq0;
+            r.t_board_us -= t0;
+            r.last_drive_seq = 0;
+        }
+        Frame::Reading(r)
+    }
+}
+
 /// Where a call's outputs go: frames to the fault injector, events to the log.
 struct Sinks {
     faults: Faults,
+    clock: ClockLie,
     log: Option<File>,
 }
 
 impl Sinks {
     fn emit(&mut self, t_us: u64, out: &Output) -> anyhow::Result<()> {
         if let Some(frame) = &out.frame {
+            let frame = &self.clock.apply(t_us, frame);
             let mut buf = [0u8; MAX_FRAME_LEN];
             let n = encode(frame, &mut buf).context("encode")?;
             self.faults.push(t_us, &buf[..n]);
@@ -191,6 +237,12 @@ fn run(args: Args) -> anyhow::Result<()> {
             },
             args.seed,
         ),
+        clock: ClockLie {
+            scale: args.clock_scale,
+            restart_after_us: args.restart_after.map(|s| (s * 1e6) as u64),
+            time_back_after_us: args.time_back_after.map(|s| (s * 1e6) as u64),
+            restart_offset: None,
+        },
         log,
     };
 

@@ -24,10 +24,16 @@ struct BoardSim {
 
 impl BoardSim {
     fn start(ns: &Namespace) -> Self {
+        Self::start_with(ns, &[])
+    }
+
+    /// With extra options (the clock faults).
+    fn start_with(ns: &Namespace, extra: &[&str]) -> Self {
         let event_log = ns.dir.join("board-events.jsonl");
         let mut child = Command::new(bin_dir().join("fes-board-sim"))
             .args(["--seed", "3", "--event-log"])
             .arg(&event_log)
+            .args(extra)
             .stdout(Stdio::piped())
             .spawn()
             .expect("start fes-board-sim");
@@ -148,4 +154,67 @@ path = \"{}\"
         (BOARD_WATCHDOG_US..=BOARD_WATCHDOG_US + 1000).contains(&delay),
         "watchdog after {delay} us"
     );
+}
+
+/// The host checks the board's clock (docs/protocol.md §6): a board whose ticks claim 20 ms or
+/// 2 ms, one that restarts (seq and time from 0) and one whose time steps back 40 ms each end
+/// the session: acquisition stops stimulation and exits 1 with a line that names the fault.
+/// Before, each ran on with `result ok`.
+#[test]
+fn a_board_whose_clock_lies_or_restarts_stops_the_session_naming_it() {
+    let _machine = exclusive();
+    let cases: [(&[&str], &str); 4] = [
+        (&["--clock-scale", "2.0"], "ticks are not 10 ms"),
+        (&["--clock-scale", "0.2"], "ticks are not 10 ms"),
+        (&["--restart-after", "3"], "restarted"),
+        (&["--time-back-after", "3"], "went back"),
+    ];
+    for (args, said) in cases {
+        let ns = Namespace::new("clock");
+        let board = BoardSim::start_with(&ns, args);
+        let config = write_config(
+            &ns,
+            "serial.toml",
+            &format!(
+                "
+[device]
+source = \"serial\"
+
+[device.serial]
+path = \"{}\"
+{QUICK_PROTOCOL}",
+                board.pty
+            ),
+        );
+        let mut acquisition = Proc::spawn(Process::Acquisition, &ns, &config);
+        let start = Instant::now();
+        let status = loop {
+            if let Some(st) = acquisition.try_wait() {
+                break st;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "{args:?}: acquisition ran on: {:?}",
+                acquisition.lines()
+            );
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        let lines = acquisition.lines().join("\n");
+        println!(
+            "{args:?}: acquisition exited ({status}) {:.2} s after its start: {}",
+            start.elapsed().as_secs_f64(),
+            lines
+                .lines()
+                .find(|l| l.contains(said))
+                .unwrap_or("(no line)")
+        );
+        assert_eq!(status.code(), Some(1), "{args:?}: {lines}");
+        assert!(lines.contains(said), "{args:?}: {lines}");
+        // Stimulation was never on at the end: the board's own log ends at 0.
+        let events = board.events();
+        assert!(
+            events.last().is_none_or(|e| e.1 == 0.0),
+            "{args:?}: the board was left stimulating: {events:?}"
+        );
+    }
 }

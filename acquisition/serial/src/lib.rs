@@ -13,6 +13,8 @@
 //! limits, the motor-limit warning, the link statistics) are free functions and a struct,
 //! unit-tested below.
 
+pub mod board_clock;
+
 use std::fs::File;
 use std::io::{ErrorKind, Read, Write};
 use std::os::unix::fs::OpenOptionsExt;
@@ -65,6 +67,11 @@ pub enum SerialError {
     Tick { path: String, board: u32, host: u32 },
     #[error("the board went silent (no Reading for {0} ms)")]
     Silent(u64),
+    #[error("the board at {path}: {fault}; stopping the session")]
+    Clock {
+        path: String,
+        fault: board_clock::ClockFault,
+    },
     #[error("serial port {path}: {source}")]
     Io {
         path: String,
@@ -216,6 +223,8 @@ pub struct SerialDevice {
     /// When the newest Reading arrived (monotonic ns), for the turnaround.
     arrived_ns: u64,
     stats: LinkStats,
+    /// The board's clock, checked at every Reading.
+    clock: board_clock::BoardClock,
     /// Reading arrival to Drive written (ns); allocated once here, recording never allocates.
     turnaround: hdrhistogram::Histogram<u64>,
 }
@@ -257,6 +266,7 @@ impl SerialDevice {
             answered: true,
             arrived_ns: 0,
             stats: LinkStats::default(),
+            clock: board_clock::BoardClock::default(),
             turnaround: hdrhistogram::Histogram::new_with_bounds(1_000, 10_000_000_000, 3)
                 .expect("valid histogram bounds"),
         };
@@ -503,8 +513,13 @@ impl SerialDevice {
         loop {
             let mut newest: Option<fes_link::Reading> = None;
             let mut stats = self.stats;
+            let mut clock = self.clock;
+            let mut clock_fault = None;
             self.drain(|f| match f {
                 Frame::Reading(r) => {
+                    if let Err(e) = clock.on_reading(r.seq, r.t_board_us) {
+                        clock_fault.get_or_insert(e);
+                    }
                     stats.on_reading(r.seq);
                     if newest.is_some() {
                         stats.skipped += 1;
@@ -515,6 +530,13 @@ impl SerialDevice {
                 _ => {}
             })?;
             self.stats = stats;
+            self.clock = clock;
+            if let Some(fault) = clock_fault {
+                return Err(SerialError::Clock {
+                    path: self.path.clone(),
+                    fault,
+                });
+            }
             if let Some(r) = newest {
                 self.arrived_ns = fes_runtime::clock::monotonic_ns();
                 self.stats.on_board_drive(r.seq, r.last_drive_seq);
