@@ -69,6 +69,15 @@ struct Args {
     /// earlier than the truth (one step back).
     #[arg(long)]
     time_back_after: Option<f64>,
+    /// A lie in BoardInfo: announce this pulse-width ceiling (us) instead of the real one.
+    #[arg(long)]
+    announce_pw_ceiling_us: Option<u16>,
+    /// A lie in BoardInfo: announce this slew limit (us per 10 ms) instead of the real one.
+    #[arg(long)]
+    announce_slew_us_per_10ms: Option<u16>,
+    /// A lie in BoardInfo: announce this link watchdog (ms) instead of the real one.
+    #[arg(long)]
+    announce_watchdog_ms: Option<u16>,
     #[command(flatten)]
     docs: fes_about::Docs,
 }
@@ -92,7 +101,7 @@ fn version() -> [u8; 3] {
     ]
 }
 
-/// The clock faults of the command line, applied to the Readings the board sends.
+/// The clock faults and the lies of the command line, applied to the frames the board sends.
 #[derive(Debug, Default)]
 struct ClockLie {
     scale: f64,
@@ -100,10 +109,20 @@ struct ClockLie {
     time_back_after_us: Option<u64>,
     /// seq and time subtracted once the restart began.
     restart_offset: Option<(u32, u64)>,
+    /// Announced instead of the real limits: ceiling, slew, watchdog.
+    announce: (Option<u16>, Option<u16>, Option<u16>),
 }
 
 impl ClockLie {
     fn apply(&mut self, t_us: u64, frame: &Frame) -> Frame {
+        if let Frame::BoardInfo(i) = frame {
+            let mut i = *i;
+            let (ceiling, slew, watchdog) = self.announce;
+            i.pw_ceiling_us = ceiling.unwrap_or(i.pw_ceiling_us);
+            i.slew_up_us_per_10ms = slew.unwrap_or(i.slew_up_us_per_10ms);
+            i.link_watchdog_ms = watchdog.unwrap_or(i.link_watchdog_ms);
+            return Frame::BoardInfo(i);
+        }
         let Frame::Reading(r) = frame else {
             return frame.clone();
         };
@@ -242,6 +261,11 @@ fn run(args: Args) -> anyhow::Result<()> {
             restart_after_us: args.restart_after.map(|s| (s * 1e6) as u64),
             time_back_after_us: args.time_back_after.map(|s| (s * 1e6) as u64),
             restart_offset: None,
+            announce: (
+                args.announce_pw_ceiling_us,
+                args.announce_slew_us_per_10ms,
+                args.announce_watchdog_ms,
+            ),
         },
         log,
     };

@@ -159,15 +159,29 @@ path = \"{}\"
 /// The host checks the board's clock (docs/protocol.md §6): a board whose ticks claim 20 ms or
 /// 2 ms, one that restarts (seq and time from 0) and one whose time steps back 40 ms each end
 /// the session: acquisition stops stimulation and exits 1 with a line that names the fault.
-/// Before, each ran on with `result ok`.
+/// A board announcing limits past the hard bounds is refused the same way. Before, each ran
+/// on with `result ok`.
 #[test]
-fn a_board_whose_clock_lies_or_restarts_stops_the_session_naming_it() {
+fn a_board_whose_clock_or_limits_lie_stops_the_session_naming_it() {
     let _machine = exclusive();
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 7] = [
         (&["--clock-scale", "2.0"], "ticks are not 10 ms"),
         (&["--clock-scale", "0.2"], "ticks are not 10 ms"),
         (&["--restart-after", "3"], "restarted"),
         (&["--time-back-after", "3"], "went back"),
+        // A board whose own limits are no second safety layer is refused at the handshake.
+        (
+            &["--announce-pw-ceiling-us", "6553"],
+            "pw_ceiling_us = 6553",
+        ),
+        (
+            &["--announce-slew-us-per-10ms", "65535"],
+            "slew_up_us_per_10ms = 65535",
+        ),
+        (
+            &["--announce-watchdog-ms", "65535"],
+            "link_watchdog_ms = 65535",
+        ),
     ];
     for (args, said) in cases {
         let ns = Namespace::new("clock");

@@ -65,6 +65,16 @@ pub enum SerialError {
         "the board at {path} ticks every {board} us, this acquisition version every {host} us: the session's rates would be wrong; update one of them"
     )]
     Tick { path: String, board: u32, host: u32 },
+    #[error(
+        "the board at {path} announces {field} = {value}, outside {min}..={max}: its own safety layer would not hold; refusing it"
+    )]
+    Limits {
+        path: String,
+        field: &'static str,
+        value: u32,
+        min: u32,
+        max: u32,
+    },
     #[error("the board went silent (no Reading for {0} ms)")]
     Silent(u64),
     #[error("the board at {path}: {fault}; stopping the session")]
@@ -166,6 +176,39 @@ pub fn check_board_info(path: &str, info: BoardInfo) -> Result<BoardInfo, Serial
         });
     }
     Ok(info)
+}
+
+/// The board's own limits, checked against the hard bounds every session runs within (the
+/// same as the config's, `fes_shared::config`): the board is the second safety layer, and one
+/// that announces a ceiling above 500 us, a faster rise than 50 us per 10 ms, or a link
+/// watchdog longer than 100 ms (or any of them 0) is not one.
+pub fn check_board_limits(path: &str, info: &BoardInfo) -> Result<(), SerialError> {
+    use fes_shared::config::{HARD_PW_LIMIT_US, HARD_SLEW_UP_US_PER_10MS, HARD_WATCHDOG_MAX_MS};
+    let checks = [
+        ("pw_ceiling_us", info.pw_ceiling_us, HARD_PW_LIMIT_US),
+        (
+            "slew_up_us_per_10ms",
+            info.slew_up_us_per_10ms,
+            HARD_SLEW_UP_US_PER_10MS,
+        ),
+        (
+            "link_watchdog_ms",
+            info.link_watchdog_ms,
+            HARD_WATCHDOG_MAX_MS,
+        ),
+    ];
+    for (field, value, max) in checks {
+        if value == 0 || f64::from(value) > max {
+            return Err(SerialError::Limits {
+                path: path.into(),
+                field,
+                value: u32::from(value),
+                min: 1,
+                max: max as u32,
+            });
+        }
+    }
+    Ok(())
 }
 
 /// What the link has seen, for the end-of-session line.
@@ -271,6 +314,7 @@ impl SerialDevice {
                 .expect("valid histogram bounds"),
         };
         dev.info = dev.handshake()?;
+        check_board_limits(&dev.path, &dev.info)?;
         dev.log_board(safety.motor_max_nm);
         Ok(dev)
     }
@@ -678,6 +722,51 @@ mod tests {
             pw_ceiling_us,
             motor_max_mnm,
             ..handshake_placeholder()
+        }
+    }
+
+    #[test]
+    fn a_board_whose_own_limits_are_no_safety_layer_is_refused_naming_the_field() {
+        let ours = BoardInfo {
+            slew_up_us_per_10ms: 20,
+            link_watchdog_ms: 30,
+            ..board(500, 4000)
+        };
+        assert!(check_board_limits("/dev/ttyACM0", &ours).is_ok());
+        for (info, field) in [
+            (
+                BoardInfo {
+                    pw_ceiling_us: 6553,
+                    ..ours
+                },
+                "pw_ceiling_us = 6553",
+            ),
+            (
+                BoardInfo {
+                    slew_up_us_per_10ms: 65535,
+                    ..ours
+                },
+                "slew_up_us_per_10ms = 65535",
+            ),
+            (
+                BoardInfo {
+                    link_watchdog_ms: 65535,
+                    ..ours
+                },
+                "link_watchdog_ms = 65535",
+            ),
+            (
+                BoardInfo {
+                    link_watchdog_ms: 0,
+                    ..ours
+                },
+                "link_watchdog_ms = 0",
+            ),
+        ] {
+            let e = check_board_limits("/dev/ttyACM0", &info)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(field) && e.contains("refusing"), "{e}");
         }
     }
 
