@@ -69,6 +69,10 @@ struct Args {
     /// earlier than the truth (one step back).
     #[arg(long)]
     time_back_after: Option<f64>,
+    /// From this many seconds of board time on, every Reading goes out as a frame of an
+    /// unknown kind (valid COBS and CRC): a board that talks, but another protocol.
+    #[arg(long)]
+    garble_after: Option<f64>,
     /// A lie in BoardInfo: announce this pulse-width ceiling (us) instead of the real one.
     #[arg(long)]
     announce_pw_ceiling_us: Option<u16>,
@@ -143,10 +147,21 @@ impl ClockLie {
     }
 }
 
+/// A wire frame of kind 0xEE (no such kind) with a valid CRC, written to `out`; its length.
+fn unknown_kind_frame(out: &mut [u8; MAX_FRAME_LEN]) -> usize {
+    let mut raw = [0xEE, 1, 2, 3, 4, 0, 0, 0, 0];
+    let crc = fes_link::crc::crc32c(&raw[..5]);
+    raw[5..].copy_from_slice(&crc.to_le_bytes());
+    let n = fes_link::cobs::encode(&raw, &mut out[..]).expect("a short frame fits");
+    out[n] = 0;
+    n + 1
+}
+
 /// Where a call's outputs go: frames to the fault injector, events to the log.
 struct Sinks {
     faults: Faults,
     clock: ClockLie,
+    garble_after_us: Option<u64>,
     log: Option<File>,
 }
 
@@ -155,6 +170,13 @@ impl Sinks {
         if let Some(frame) = &out.frame {
             let frame = &self.clock.apply(t_us, frame);
             let mut buf = [0u8; MAX_FRAME_LEN];
+            if matches!(frame, Frame::Reading(_))
+                && self.garble_after_us.is_some_and(|at| t_us >= at)
+            {
+                let n = unknown_kind_frame(&mut buf);
+                self.faults.push(t_us, &buf[..n]);
+                return Ok(());
+            }
             let n = encode(frame, &mut buf).context("encode")?;
             self.faults.push(t_us, &buf[..n]);
         }
@@ -256,6 +278,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             },
             args.seed,
         ),
+        garble_after_us: args.garble_after.map(|s| (s * 1e6) as u64),
         clock: ClockLie {
             scale: args.clock_scale,
             restart_after_us: args.restart_after.map(|s| (s * 1e6) as u64),

@@ -164,11 +164,13 @@ path = \"{}\"
 #[test]
 fn a_board_whose_clock_or_limits_lie_stops_the_session_naming_it() {
     let _machine = exclusive();
-    let cases: [(&[&str], &str); 7] = [
+    let cases: [(&[&str], &str); 8] = [
         (&["--clock-scale", "2.0"], "ticks are not 10 ms"),
         (&["--clock-scale", "0.2"], "ticks are not 10 ms"),
         (&["--restart-after", "3"], "restarted"),
         (&["--time-back-after", "3"], "went back"),
+        // Frames of another protocol instead of Readings: named as such, not as silence.
+        (&["--garble-after", "3"], "cannot read"),
         // A board whose own limits are no second safety layer is refused at the handshake.
         (
             &["--announce-pw-ceiling-us", "6553"],

@@ -77,6 +77,15 @@ pub enum SerialError {
     },
     #[error("the board went silent (no Reading for {0} ms)")]
     Silent(u64),
+    #[error(
+        "the board at {path} sent frames this host cannot read ({crc} with a bad CRC, {other} unknown, malformed or misframed) and no Reading for {ms} ms: another protocol, or a broken line"
+    )]
+    Garbled {
+        path: String,
+        ms: u64,
+        crc: u32,
+        other: u32,
+    },
     #[error("the board at {path}: {fault}; stopping the session")]
     Clock {
         path: String,
@@ -268,6 +277,9 @@ pub struct SerialDevice {
     stats: LinkStats,
     /// The board's clock, checked at every Reading.
     clock: board_clock::BoardClock,
+    /// The decoder's CRC and other errors when the last Reading came: more of them and no
+    /// Reading is a board that talks, but not this protocol.
+    errors_at_reading: (u32, u32),
     /// Reading arrival to Drive written (ns); allocated once here, recording never allocates.
     turnaround: hdrhistogram::Histogram<u64>,
 }
@@ -310,6 +322,7 @@ impl SerialDevice {
             arrived_ns: 0,
             stats: LinkStats::default(),
             clock: board_clock::BoardClock::default(),
+            errors_at_reading: (0, 0),
             turnaround: hdrhistogram::Histogram::new_with_bounds(1_000, 10_000_000_000, 3)
                 .expect("valid histogram bounds"),
         };
@@ -581,14 +594,27 @@ impl SerialDevice {
                     fault,
                 });
             }
+            let d = self.decoder.stats();
+            let errors = (d.crc_errors, d.non_crc_errors());
             if let Some(r) = newest {
+                self.errors_at_reading = errors;
                 self.arrived_ns = fes_runtime::clock::monotonic_ns();
                 self.stats.on_board_drive(r.seq, r.last_drive_seq);
                 self.stats.board = r.counters;
                 return Ok(r);
             }
             if Instant::now() >= until {
-                return Err(SerialError::Silent(self.timeout.as_millis() as u64));
+                let ms = self.timeout.as_millis() as u64;
+                let (crc0, other0) = self.errors_at_reading;
+                if errors != self.errors_at_reading {
+                    return Err(SerialError::Garbled {
+                        path: self.path.clone(),
+                        ms,
+                        crc: errors.0 - crc0,
+                        other: errors.1 - other0,
+                    });
+                }
+                return Err(SerialError::Silent(ms));
             }
             self.wait_readable(until)?;
         }
