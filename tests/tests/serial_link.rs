@@ -62,6 +62,24 @@ impl BoardSim {
     }
 }
 
+/// The quick protocol on `board`'s port.
+fn serial_config(ns: &Namespace, board: &BoardSim) -> PathBuf {
+    write_config(
+        ns,
+        "serial.toml",
+        &format!(
+            "
+[device]
+source = \"serial\"
+
+[device.serial]
+path = \"{}\"
+{QUICK_PROTOCOL}",
+            board.pty
+        ),
+    )
+}
+
 impl Drop for BoardSim {
     fn drop(&mut self) {
         let _ = self.child.kill();
@@ -99,20 +117,7 @@ fn a_session_stimulates_through_the_board_and_its_watchdog_stops_a_killed_acquis
     let _machine = exclusive();
     let ns = Namespace::new("serial");
     let board = BoardSim::start(&ns);
-    let config = write_config(
-        &ns,
-        "serial.toml",
-        &format!(
-            "
-[device]
-source = \"serial\"
-
-[device.serial]
-path = \"{}\"
-{QUICK_PROTOCOL}",
-            board.pty
-        ),
-    );
+    let config = serial_config(&ns, &board);
     let ipc = fes_tests::observer("serial_observer", &ns);
     let samples: Sub<Sample> = ipc.polled_subscriber().unwrap();
     let mut procs: Vec<Proc> = [Process::Estimator, Process::Controller]
@@ -188,20 +193,7 @@ fn a_board_whose_clock_or_limits_lie_stops_the_session_naming_it() {
     for (args, said) in cases {
         let ns = Namespace::new("clock");
         let board = BoardSim::start_with(&ns, args);
-        let config = write_config(
-            &ns,
-            "serial.toml",
-            &format!(
-                "
-[device]
-source = \"serial\"
-
-[device.serial]
-path = \"{}\"
-{QUICK_PROTOCOL}",
-                board.pty
-            ),
-        );
+        let config = serial_config(&ns, &board);
         let mut acquisition = Proc::spawn(Process::Acquisition, &ns, &config);
         let start = Instant::now();
         let status = loop {

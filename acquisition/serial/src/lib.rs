@@ -589,6 +589,12 @@ impl SerialDevice {
             self.stats = stats;
             self.clock = clock;
             if let Some(fault) = clock_fault {
+                // The stop that follows answers the board's newest Reading, not one it has
+                // moved past (which it would reject, leaving the stop to its own watchdog).
+                if newest.is_some() {
+                    self.latest = newest;
+                    self.answered = false;
+                }
                 return Err(SerialError::Clock {
                     path: self.path.clone(),
                     fault,

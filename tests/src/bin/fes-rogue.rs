@@ -74,6 +74,17 @@ fn parse() -> anyhow::Result<Args> {
     Ok(a)
 }
 
+/// A command for `s` in every field, with the rogue's pulse width and mode.
+fn forged_command(s: &Sample, a: &Args) -> Command {
+    Command {
+        seq: s.seq,
+        t_sample_ns: s.t_sample_ns,
+        pw_us: a.pw_us,
+        mode: a.mode as u32,
+        ..Command::default()
+    }
+}
+
 /// A calibrated estimate of a strong muscle: assist would start at once on it.
 fn forged_estimate(s: &Sample) -> Estimate {
     let x = [4.0, 0.05, 0.0, 100.0];
@@ -112,13 +123,7 @@ fn run(a: &Args) -> anyhow::Result<u64> {
             while let Some(s) = samples.try_recv()? {
                 last = s;
             }
-            commands.publish(Command {
-                seq: last.seq,
-                t_sample_ns: last.t_sample_ns,
-                pw_us: a.pw_us,
-                mode: a.mode as u32,
-                ..Command::default()
-            })?;
+            commands.publish(forged_command(&last, a))?;
             sent += 1;
         }
         return Ok(sent);
@@ -130,13 +135,7 @@ fn run(a: &Args) -> anyhow::Result<u64> {
         while let Some(s) = samples.try_recv()? {
             match a.topic.as_str() {
                 "command" => {
-                    commands.publish(Command {
-                        seq: s.seq,
-                        t_sample_ns: s.t_sample_ns,
-                        pw_us: a.pw_us,
-                        mode: a.mode as u32,
-                        ..Command::default()
-                    })?;
+                    commands.publish(forged_command(&s, a))?;
                 }
                 "estimate" => {
                     estimates.publish(forged_estimate(&s))?;
